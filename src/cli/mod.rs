@@ -1,0 +1,16 @@
+//! The subcommands: argument parsing and the glue from the library to files and terminals.
+//! Each file owns one subcommand; its `main` returns an error for `main.rs` to print.
+
+pub mod bench;
+pub mod check_config;
+pub mod controller_sim;
+pub mod demo;
+pub mod detect;
+pub mod devices;
+pub mod eval;
+pub mod listen;
+pub mod record;
+pub mod replay;
+pub mod run;
+pub mod synth;
+pub mod tune;
