@@ -37,6 +37,7 @@ pub mod protocol;
 pub mod recipe;
 pub mod recording;
 pub mod sinks;
+pub mod source;
 pub mod synth;
 pub mod truth;
 pub mod tune;
