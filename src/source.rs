@@ -17,7 +17,7 @@ pub enum Next {
 }
 
 /// Counters a source keeps about itself, for STATUS and the statistics line.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SourceCounters {
     /// Frames the driver delivered that were older than the newest and were requeued unseen.
     pub skipped: u64,
