@@ -1,0 +1,30 @@
+# vivid's disconnect button unplugs the camera: the daemon reports it lost, keeps running,
+# retries without a busy loop and lets go of the device (rmmod succeeds); after the module is
+# loaded again (a re-plug) it streams again by itself.
+. /tests/lib.sh
+
+vivid_load
+streaming_daemon unplug
+ctl "$CAP" disconnect=1
+at="$(now)"
+wait_for 10 log_grew unplug "$LOST" 0 ||
+  fail "no log line saying the camera was lost within 10 s of the disconnect: $(log_tail unplug)"
+running unplug || fail "the daemon exited when the camera was unplugged: $(log_tail unplug)"
+
+pid="$(pid_of unplug)"
+ticks="$(cpu_ticks "$pid")"
+sleep 3
+used=$(($(cpu_ticks "$pid") - ticks))
+note "CPU while lost: $used ticks in 3 s"
+# A busy retry loop burns a whole CPU (300 ticks in 3 s); back-off leaves it nearly idle.
+[ "$used" -le 30 ] || fail "the daemon used $used/300 CPU ticks in 3 s while the camera was lost (busy loop)"
+
+# The daemon must have closed the vanished device, else the module stays in use.
+vivid_unload || fail "rmmod vivid fails: the daemon still holds the unplugged device ($(cat /proc/modules | grep '^vivid' | cut -d' ' -f1-3))"
+vivid_load
+replug="$(now)"
+frames="$(lines "$T/unplug.jsonl")"
+await_frames unplug $((frames + 3)) 30
+note "streaming again $(since "$replug") s after the re-plug"
+term_ok unplug
+pass "lost after disconnect ($used ticks CPU in 3 s lost), device released, streaming again $(since "$replug") s after re-plug"
