@@ -111,8 +111,9 @@ log_tail() {
 }
 
 # camera_config FILE DEVICE FORMAT WIDTH HEIGHT FPS [EXTRA...]: writes a daemon config that
-# captures from DEVICE and writes JSON lines to $T/FILE.jsonl; EXTRA lines are appended
-# verbatim (further sections such as [camera.controls]). FPS 0 leaves the rate to the driver.
+# captures from DEVICE, writes JSON lines to $T/FILE.jsonl and logs statistics every second;
+# EXTRA lines go verbatim into the [camera] section (further keys, or a [camera.controls]
+# table). FPS 0 leaves the rate out of the config.
 camera_config() {
   _file="$1" _device="$2" _format="$3" _width="$4" _height="$5" _fps="$6"
   shift 6
@@ -123,13 +124,13 @@ camera_config() {
     echo "width = $_width"
     echo "height = $_height"
     [ "$_fps" = 0 ] || echo "fps = $_fps"
+    for _line in "$@"; do echo "$_line"; done
     echo
     echo "[output]"
     echo "json = \"$T/$_file.jsonl\""
     echo
     echo "[pipeline]"
     echo "stats_interval_s = 1.0"
-    for _line in "$@"; do echo "$_line"; done
   } >"$T/$_file.toml"
   note "config $T/$_file.toml: $(tr '\n' ' ' <"$T/$_file.toml")"
 }
@@ -192,10 +193,13 @@ more_bad() {
   [ -n "$_bad" ] && [ "$_bad" -gt "$2" ]
 }
 
-# streaming_daemon NAME: vivid's webcam input at 640x480 GREY, 25 fps, and a daemon on it that
-# has written a few frames.
+# streaming_daemon NAME [EXTRA...]: vivid's webcam input at 640x480 GREY, 25 fps, and a daemon
+# on it (EXTRA as for camera_config) that has written a few frames.
 streaming_daemon() {
-  camera_config "$1" "$CAP" GREY 640 480 25
+  _name="$1"
+  shift
+  camera_config "$_name" "$CAP" GREY 640 480 25 "$@"
+  set -- "$_name"
   daemon "$1"
   await_frames "$1" 3 20
 }

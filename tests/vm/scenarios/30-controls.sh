@@ -3,7 +3,7 @@
 
 vivid_load
 # vivid's defaults are 128; other values show that the daemon set them.
-camera_config controls "$CAP" GREY 640 480 10 "" "[camera.controls]" "brightness = 200" "contrast = 90"
+camera_config controls "$CAP" GREY 640 480 10 "[camera.controls]" "brightness = 200" "contrast = 90"
 daemon controls
 await_frames controls 2 20
 brightness="$(getctl "$CAP" brightness)"

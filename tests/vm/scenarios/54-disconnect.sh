@@ -4,7 +4,8 @@
 . /tests/lib.sh
 
 vivid_load
-streaming_daemon unplug
+# Back-off capped at 2 s, so the re-plug is noticed soon.
+streaming_daemon unplug "reopen_max_ms = 2000"
 ctl "$CAP" disconnect=1
 at="$(now)"
 wait_for 10 log_grew unplug "$LOST" 0 ||
