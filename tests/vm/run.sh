@@ -185,7 +185,7 @@ timeout --kill-after=5 "$vm_time_limit" qemu-system-x86_64 \
   -accel tcg -m 1G -smp 2 -nographic -no-reboot -nic none \
   -kernel "$vmlinuz" -initrd "$work/initramfs.cpio" \
   -append "console=ttyS0 quiet loglevel=3 panic=-1 no_timer_check rdinit=/init" </dev/null 2>&1 |
-  tr -d '\r' | sed -u 's/^.*\(HCVM \)/\1/' | tee "$console" |
+  sed -u -e 's/\r$//' -e 's/^.*\(HCVM \)/\1/' | tee "$console" |
   grep --line-buffered '^HCVM RESULT' | sed -u 's/^HCVM RESULT /vm: /' >&2
 qemu_status="${PIPESTATUS[0]}"
 set -e
