@@ -1,22 +1,265 @@
-//! `honeycombd eval`.
+//! `honeycombd eval`: scores a recipe, or detections made by another program, against the
+//! ground truth of a directory of frames, with the metrics of [`crate::eval`].
 
-use std::path::PathBuf;
+use crate::config::Config;
+use crate::detection::Detection;
+use crate::eval::{self, ImageScore, Metrics};
+use crate::recipe::Trace;
+use crate::truth::Truth;
+use serde::Serialize;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Directory of STEM.png with STEM.truth.json.
     #[arg(long)]
     pub truth_dir: PathBuf,
-    #[arg(long)]
+    /// Recipe to run (default: the config's `recipe.name`).
+    #[arg(long, conflicts_with = "detections")]
     pub recipe: Option<String>,
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Score the detection JSON files STEM.json in this directory (made by `detect --json` or
+    /// another program) instead of running a recipe.
+    #[arg(long)]
+    pub detections: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
+/// One image's scores in the JSON report.
+#[derive(Debug, Serialize)]
+pub struct ImageReport {
+    pub stem: String,
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    pub counts: Counts,
+}
+
+/// The counts behind the ratios (the matched distances are left out: RMS and p95 say it).
+#[derive(Debug, Serialize)]
+pub struct Counts {
+    pub nodes_truth: usize,
+    pub nodes_detected: usize,
+    pub nodes_matched: usize,
+    pub nodes_false: usize,
+    pub nodes_border_ignored: usize,
+    pub edges_truth: usize,
+    pub edges_detected: usize,
+    pub edges_correct: usize,
+    pub edges_border_ignored: usize,
+    pub walls_truth: usize,
+    pub walls_found: usize,
+    pub line_length_px: f64,
+    pub false_line_length_px: f64,
+}
+
+impl From<&ImageScore> for Counts {
+    fn from(s: &ImageScore) -> Counts {
+        Counts {
+            nodes_truth: s.nodes_truth,
+            nodes_detected: s.nodes_detected,
+            nodes_matched: s.nodes_matched,
+            nodes_false: s.nodes_false,
+            nodes_border_ignored: s.nodes_border_ignored,
+            edges_truth: s.edges_truth,
+            edges_detected: s.edges_detected,
+            edges_correct: s.edges_correct,
+            edges_border_ignored: s.edges_border_ignored,
+            walls_truth: s.walls_truth,
+            walls_found: s.walls_found,
+            line_length_px: s.line_length_px,
+            false_line_length_px: s.false_line_length_px,
+        }
+    }
+}
+
+/// The whole `--json` output.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    /// The recipe that ran, or `detections:DIR`.
+    pub source: String,
+    pub images: Vec<ImageReport>,
+    pub total: ImageReport,
+}
+
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`eval` is not implemented yet")
+    let report = run(&args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", table(&report));
+    }
+    Ok(())
+}
+
+/// Scores every truth file of the directory; the report the command prints.
+pub fn run(args: &Args) -> anyhow::Result<Report> {
+    let stems = truth_stems(&args.truth_dir)?;
+    type DetectFn = Box<dyn FnMut(&str) -> anyhow::Result<Detection>>;
+    let (source, mut detect): (String, DetectFn) = match &args.detections {
+        Some(dir) => {
+            let dir = dir.clone();
+            (
+                format!("detections:{}", dir.display()),
+                Box::new(move |stem: &str| load_detection(&dir.join(format!("{stem}.json")))),
+            )
+        }
+        None => {
+            let config = Config::load_or_default(args.config.as_ref())?;
+            let name = args.recipe.clone().unwrap_or(config.recipe.name.clone());
+            let mut detector = crate::recipe::detector(&config.recipe, Some(&name))?;
+            let truth_dir = args.truth_dir.clone();
+            let detect = move |stem: &str| {
+                let path = truth_dir.join(format!("{stem}.png"));
+                let gray = read_gray(&path)?;
+                Ok(detector.detect(&gray, &mut Trace::timings_only()))
+            };
+            (name, Box::new(detect))
+        }
+    };
+
+    let mut images = Vec::new();
+    let mut scores = Vec::new();
+    for stem in &stems {
+        let truth_path = args.truth_dir.join(format!("{stem}.truth.json"));
+        let truth = Truth::load(&truth_path)?;
+        let detection = detect(stem)?;
+        if (detection.width, detection.height) != (truth.width, truth.height) {
+            return Err(crate::input_error(format!(
+                "{stem}: detection is {}x{} but {} says {}x{}",
+                detection.width,
+                detection.height,
+                truth_path.display(),
+                truth.width,
+                truth.height
+            )));
+        }
+        let score = eval::score(&detection, &truth);
+        images.push(image_report(stem, &score));
+        scores.push(score);
+    }
+    let total = image_report("total", &eval::total(&scores));
+    Ok(Report {
+        source,
+        images,
+        total,
+    })
+}
+
+/// Reads an image file as grey; errors name the file.
+pub fn read_gray(path: &Path) -> anyhow::Result<image::GrayImage> {
+    let gray = image::open(path)
+        .map_err(|e| crate::input_error(format!("{}: cannot read image: {e}", path.display())))?
+        .into_luma8();
+    if gray.width() == 0 || gray.height() == 0 {
+        return Err(crate::input_error(format!(
+            "{}: zero-size image",
+            path.display()
+        )));
+    }
+    Ok(gray)
+}
+
+fn image_report(stem: &str, score: &ImageScore) -> ImageReport {
+    ImageReport {
+        stem: stem.to_string(),
+        metrics: score.metrics(),
+        counts: score.into(),
+    }
+}
+
+/// The stems of `DIR/STEM.truth.json`, sorted; an error when there are none.
+fn truth_stems(dir: &Path) -> anyhow::Result<Vec<String>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        crate::input_error(format!("{}: cannot read directory: {e}", dir.display()))
+    })?;
+    let mut stems = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| {
+            crate::input_error(format!("{}: cannot read directory: {e}", dir.display()))
+        })?;
+        let name = entry.file_name();
+        if let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(".truth.json")) {
+            stems.push(stem.to_string());
+        }
+    }
+    if stems.is_empty() {
+        return Err(crate::input_error(format!(
+            "{}: no STEM.truth.json files",
+            dir.display()
+        )));
+    }
+    stems.sort();
+    Ok(stems)
+}
+
+/// Reads a detection JSON file (our schema) and checks that its edges name its nodes.
+pub fn load_detection(path: &Path) -> anyhow::Result<Detection> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| crate::input_error(format!("{}: cannot read: {e}", path.display())))?;
+    let detection: Detection = serde_json::from_str(&text)
+        .map_err(|e| crate::input_error(format!("{}: bad detection file: {e}", path.display())))?;
+    let ids: HashSet<u32> = detection.nodes.iter().map(|n| n.id).collect();
+    if ids.len() != detection.nodes.len() {
+        return Err(crate::input_error(format!(
+            "{}: bad detection file: node ids are not unique",
+            path.display()
+        )));
+    }
+    if let Some(e) = detection
+        .edges
+        .iter()
+        .find(|e| !ids.contains(&e.a) || !ids.contains(&e.b))
+    {
+        return Err(crate::input_error(format!(
+            "{}: bad detection file: edge {}-{} names a node that is not listed",
+            path.display(),
+            e.a,
+            e.b
+        )));
+    }
+    Ok(detection)
+}
+
+/// The report as an aligned text table, one row per image and a total.
+pub fn table(report: &Report) -> String {
+    let emits_edges = report.total.metrics.edge_precision.is_some();
+    let mut out = format!("source: {}\n", report.source);
+    let mut header = format!(
+        "{:<20} {:>6} {:>6} {:>6} {:>6} {:>6}",
+        "image", "node_P", "node_R", "F1", "rms", "p95"
+    );
+    if emits_edges {
+        header += &format!(" {:>6} {:>6}", "edge_P", "edge_R");
+    }
+    header += &format!(" {:>8} {:>10}\n", "coverage", "false_line");
+    out += &header;
+    let cell = |v: Option<f64>, width: usize| match v {
+        Some(v) => format!("{v:>width$.3}"),
+        None => format!("{:>width$}", "-"),
+    };
+    for row in report.images.iter().chain(std::iter::once(&report.total)) {
+        let m = &row.metrics;
+        out += &format!(
+            "{:<20} {} {} {} {} {}",
+            row.stem,
+            cell(m.node_precision, 6),
+            cell(m.node_recall, 6),
+            cell(m.node_f1, 6),
+            cell(m.node_rms_px, 6),
+            cell(m.node_p95_px, 6)
+        );
+        if emits_edges {
+            out += &format!(" {} {}", cell(m.edge_precision, 6), cell(m.edge_recall, 6));
+        }
+        out += &format!(
+            " {} {}\n",
+            cell(m.wall_coverage, 8),
+            cell(m.false_line_rate, 10)
+        );
+    }
+    out
 }

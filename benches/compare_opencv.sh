@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# Runs the `paper` recipe in honeycombd and in OpenCV (benches/opencv_reference.py) on the same
+# frames, one thread each, and prints the time ratio honeycombd / OpenCV per stage and in
+# total, plus both programs' segment counts and wall coverage, scored by the same
+# `honeycombd eval` code. Fails when the outputs are not comparable.
+#
+#   benches/compare_opencv.sh [TRUTH_DIR] [RUNS]
+#
+# TRUTH_DIR holds STEM.png with STEM.truth.json (default ../shared/eval/dev). The virtual
+# environment with opencv-python-headless and numpy is made once in target/opencv-venv.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+truth_dir=${1:-../shared/eval/dev}
+runs=${2:-10}
+work=target/opencv-compare
+venv=target/opencv-venv
+
+if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import cv2, numpy' 2>/dev/null; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet opencv-python-headless numpy
+fi
+cargo build --release --quiet
+bin=target/release/honeycombd
+
+rm -rf "$work"
+mkdir -p "$work/opencv"
+frames=()
+for truth in "$truth_dir"/*.truth.json; do
+    frames+=("${truth%.truth.json}.png")
+done
+
+"$venv/bin/python" benches/opencv_reference.py --runs "$runs" --out "$work/opencv" \
+    "${frames[@]}" >"$work/opencv_timing.jsonl"
+"$bin" bench --recipe paper --runs "$runs" --json "${frames[@]}" >"$work/honeycombd_timing.jsonl"
+"$bin" eval --truth-dir "$truth_dir" --detections "$work/opencv" --json >"$work/opencv_eval.json"
+"$bin" eval --truth-dir "$truth_dir" --recipe paper --json >"$work/honeycombd_eval.json"
+
+"$venv/bin/python" - "$work" <<'EOF'
+import json, os, sys, statistics
+
+work = sys.argv[1]
+def lines(name):
+    with open(os.path.join(work, name)) as f:
+        return [json.loads(l) for l in f if l.strip()]
+ours = {t["frame"]: t for t in lines("honeycombd_timing.jsonl") if "frame" in t}
+theirs = {t["frame"]: t for t in lines("opencv_timing.jsonl")}
+ours_eval = json.load(open(os.path.join(work, "honeycombd_eval.json")))
+theirs_eval = json.load(open(os.path.join(work, "opencv_eval.json")))
+ours_cov = {i["stem"]: i for i in ours_eval["images"]}
+theirs_cov = {i["stem"]: i for i in theirs_eval["images"]}
+
+def fmt(v):
+    return "-" if v is None else f"{v:.3f}"
+
+stages = [s for s in next(iter(theirs.values()))["stages_ms"]]
+print("median ms per frame, honeycombd / OpenCV (ratio < 1: honeycombd faster)")
+print(f"{'frame':<24}" + "".join(f"{s:>20}" for s in stages))
+ratios = {s: [] for s in stages}
+for frame, t in theirs.items():
+    o = ours[frame]
+    row = f"{os.path.basename(frame):<24}"
+    for s in stages:
+        if s in o["stages_ms"]:
+            a, b = o["stages_ms"][s]["median"], t["stages_ms"][s]["median"]
+            ratios[s].append(a / b)
+            row += f"{a:>8.2f}/{b:<7.2f}{a / b:>5.2f}"
+        else:
+            row += f"{'n/a':>20}"
+    print(row)
+print(f"{'geometric mean ratio':<24}" + "".join(
+    f"{statistics.geometric_mean(r):>20.3f}" if r else f"{'n/a':>20}" for r in ratios.values()))
+
+print()
+print(f"{'frame':<24}{'segments ours':>14}{'segments cv':>12}{'coverage ours':>15}{'coverage cv':>12}")
+problems = []
+for frame, t in theirs.items():
+    stem = os.path.splitext(os.path.basename(frame))[0]
+    o = ours[frame]
+    co, ct = ours_cov[stem]["wall_coverage"], theirs_cov[stem]["wall_coverage"]
+    print(f"{stem:<24}{o['segments']:>14}{t['segments']:>12}{fmt(co):>15}{fmt(ct):>12}")
+    if t["segments"] and abs(o["segments"] - t["segments"]) > 0.05 * t["segments"]:
+        problems.append(f"{stem}: segment counts differ by more than 5%")
+co, ct = ours_eval["total"]["wall_coverage"], theirs_eval["total"]["wall_coverage"]
+print(f"{'total':<24}{'':>26}{fmt(co):>15}{fmt(ct):>12}")
+print(f"false-line rate: honeycombd {fmt(ours_eval['total']['false_line_rate'])}, "
+      f"OpenCV {fmt(theirs_eval['total']['false_line_rate'])}")
+if co is None or ct is None or abs(co - ct) > 0.03:
+    problems.append("total wall coverage differs by more than 3 points")
+for p in problems:
+    print("NOT COMPARABLE:", p)
+sys.exit(1 if problems else 0)
+EOF
