@@ -1,20 +1,72 @@
-//! `honeycombd record`.
+//! `honeycombd record`: frames from a camera, stored in its own pixel format as a recording
+//! (see `recording.rs`) that `replay` reads back through the same decoding as live capture.
 
+use crate::camera::Camera;
+use crate::recording::Writer;
+use crate::source::{Next, Source};
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// Camera device (overrides `camera.device` of the config).
     #[arg(long)]
     pub device: PathBuf,
+    /// Number of good frames to record.
     #[arg(long)]
     pub frames: u32,
+    /// Recording directory to create.
     #[arg(long)]
     pub out: PathBuf,
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
 
+/// Giving up when the camera delivers nothing for this long keeps `record` from hanging on a
+/// dead device.
+const NO_FRAME_LIMIT: Duration = Duration::from_secs(10);
+
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`record` is not implemented yet")
+    if args.frames == 0 {
+        return Err(crate::input_error("--frames: must be at least 1"));
+    }
+    let mut config = crate::config::Config::load_or_default(args.config.as_ref())?.camera;
+    config.device = args.device.clone();
+    let mut camera = Camera::open(&config)?;
+    let mut writer = Writer::create(&args.out)?;
+    let mut last_frame = Instant::now();
+    while writer.frames() < args.frames as u64 {
+        match camera.next()? {
+            Next::Frame(frame) => {
+                writer.write(&frame, None)?;
+                last_frame = Instant::now();
+            }
+            Next::End => break,
+            Next::Bad { .. } | Next::Idle => {
+                if last_frame.elapsed() > NO_FRAME_LIMIT {
+                    anyhow::bail!(
+                        "{}: no good frame for {} s (camera {}), {} recorded in {}",
+                        args.device.display(),
+                        NO_FRAME_LIMIT.as_secs(),
+                        camera.state(),
+                        writer.frames(),
+                        args.out.display()
+                    );
+                }
+            }
+        }
+    }
+    let frames = writer.frames();
+    writer.finish()?;
+    let c = camera.counters();
+    eprintln!(
+        "recorded {frames} {} frames of {}x{} into {} ({} skipped as stale, {} bad)",
+        config.format,
+        config.width,
+        config.height,
+        args.out.display(),
+        c.skipped,
+        c.bad
+    );
+    Ok(())
 }

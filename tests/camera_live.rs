@@ -1,0 +1,129 @@
+//! Live capture against whatever V4L2 capture device this machine has (a USB camera, or the
+//! kernel's vivid driver in the VM tests). Without one, each test prints that it skipped.
+
+use honeycombd::camera::{query_formats, Camera, CameraConfig};
+use honeycombd::frame::{Decoder, PixelFormat};
+use honeycombd::source::{Next, Source};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The first capture device with a format honeycombd decodes at a discrete size:
+/// (path, format, width, height, every fourcc it offers).
+fn capture_device() -> Option<(PathBuf, PixelFormat, u32, u32, Vec<String>)> {
+    let mut nodes: Vec<PathBuf> = std::fs::read_dir("/dev")
+        .ok()?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("video"))
+        })
+        .collect();
+    nodes.sort();
+    for path in nodes {
+        let Ok(device) = v4l::Device::with_path(&path) else {
+            continue;
+        };
+        let Ok(caps) = device.query_caps() else {
+            continue;
+        };
+        if !caps
+            .capabilities
+            .contains(v4l::capability::Flags::VIDEO_CAPTURE)
+        {
+            continue;
+        }
+        let offers = query_formats(&device).unwrap_or_default();
+        let fourccs: Vec<String> = offers.iter().map(|o| o.fourcc.clone()).collect();
+        for offer in &offers {
+            let Some(format) =
+                PixelFormat::from_fourcc(offer.fourcc.as_bytes().try_into().unwrap_or_default())
+            else {
+                continue;
+            };
+            let size = offer.sizes.iter().find_map(|(s, _)| {
+                let (w, h) = s.split_once('x')?;
+                Some((w.parse().ok()?, h.parse().ok()?))
+            });
+            if let Some((w, h)) = size {
+                return Some((path, format, w, h, fourccs));
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn streams_decodable_frames_from_a_live_device() {
+    let Some((device, format, width, height, _)) = capture_device() else {
+        println!("skipped: no V4L2 capture device (/dev/video*) on this machine");
+        return;
+    };
+    println!(
+        "testing {} with {format} {width}x{height}",
+        device.display()
+    );
+    let config = CameraConfig {
+        device: device.clone(),
+        format: format.name().into(),
+        width,
+        height,
+        fps: 30,
+        ..Default::default()
+    };
+    let mut camera = Camera::open(&config).unwrap();
+    assert_eq!(camera.state(), "streaming");
+    let mut decoder = Decoder::new();
+    let mut gray = image::GrayImage::new(0, 0);
+    let mut last_seq = None;
+    let mut good = 0;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while good < 10 {
+        assert!(Instant::now() < deadline, "no 10 frames in 20 s");
+        match camera.next().unwrap() {
+            Next::Frame(frame) => {
+                assert!(last_seq.is_none_or(|s| frame.seq > s), "seq must increase");
+                last_seq = Some(frame.seq);
+                decoder.decode(&frame, &mut gray).unwrap();
+                assert_eq!(gray.dimensions(), (width, height));
+                good += 1;
+            }
+            Next::Bad { .. } | Next::Idle => {}
+            Next::End => panic!("a camera does not end"),
+        }
+    }
+    // The first frame after stream-on is always dropped as bad.
+    assert!(camera.counters().bad >= 1);
+}
+
+#[test]
+fn a_format_the_device_lacks_is_an_error_listing_what_it_offers() {
+    let Some((device, _, width, height, fourccs)) = capture_device() else {
+        println!("skipped: no V4L2 capture device (/dev/video*) on this machine");
+        return;
+    };
+    let Some(missing) = PixelFormat::ALL.into_iter().find(|f| {
+        !fourccs.iter().any(|o| {
+            PixelFormat::from_fourcc(o.as_bytes().try_into().unwrap_or_default()) == Some(*f)
+        })
+    }) else {
+        println!(
+            "skipped: {} offers every format honeycombd knows",
+            device.display()
+        );
+        return;
+    };
+    let config = CameraConfig {
+        device,
+        format: missing.name().into(),
+        width,
+        height,
+        ..Default::default()
+    };
+    let err = format!("{:#}", Camera::open(&config).err().unwrap());
+    assert!(err.contains(&format!("does not offer {missing}")), "{err}");
+    for fourcc in &fourccs {
+        assert!(err.contains(fourcc.as_str()), "{err}");
+    }
+}
