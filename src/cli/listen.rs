@@ -1,14 +1,65 @@
-//! `honeycombd listen`.
+//! `honeycombd listen`: decodes and prints serial protocol traffic for someone debugging a
+//! controller. It only listens; it never answers.
 
+use crate::protocol::{self, Decoder};
+use std::io::{Read, Write};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// Serial device to read.
     #[arg(long)]
     pub port: PathBuf,
+    #[arg(long, default_value_t = 115_200)]
+    pub baud: u32,
+    /// Also print each frame's bytes in hex.
+    #[arg(long)]
+    pub hex: bool,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`listen` is not implemented yet")
+    let mut port = crate::link::open_tool_port(&args.port, args.baud)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))?;
+    }
+    let start = Instant::now();
+    let mut decoder = Decoder::new();
+    let mut frame_bytes = Vec::new();
+    let mut buf = [0u8; 1024];
+    let stdout = std::io::stdout();
+    while !stop.load(Ordering::Relaxed) {
+        let n = match port.read(&mut buf) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => anyhow::bail!("{}: {e}", args.port.display()),
+        };
+        for &byte in &buf[..n] {
+            if frame_bytes.len() <= protocol::MAX_WIRE_FRAME {
+                frame_bytes.push(byte);
+            }
+            let Some(result) = decoder.push(byte) else {
+                if byte == 0 {
+                    frame_bytes.clear();
+                }
+                continue;
+            };
+            let t = start.elapsed().as_secs_f64();
+            let mut out = stdout.lock();
+            let _ = match &result {
+                Ok(frame) => writeln!(out, "{t:10.3}  seq {:5}  {}", frame.seq, frame.message),
+                Err(e) => writeln!(out, "{t:10.3}  damaged: {e}"),
+            };
+            if args.hex {
+                let _ = writeln!(out, "            {}", protocol::hex(&frame_bytes));
+            }
+            frame_bytes.clear();
+        }
+    }
+    Ok(())
 }

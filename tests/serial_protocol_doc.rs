@@ -1,0 +1,143 @@
+//! Checks that every worked hex example in `docs/protocol.md` is exactly what the encoder
+//! produces, and that the decoder reads each back to the same message. On a mismatch the test
+//! prints the block the document should contain.
+
+use honeycombd::protocol::{
+    encode, CameraState, Decoder, Encoder, Frame, Message, Mode, NodesChunk, Status, WireNode,
+    UNIT_UM, VERSION,
+};
+
+/// The messages the document shows, by the name in its `<!-- example NAME -->` markers.
+fn examples() -> Vec<(&'static str, u16, Message)> {
+    vec![
+        (
+            "hello",
+            0,
+            Message::Hello {
+                protocol: VERSION,
+                unit_um: UNIT_UM,
+                daemon_version: "0.1.0".into(),
+            },
+        ),
+        (
+            "nodes",
+            1,
+            Message::Nodes(NodesChunk {
+                frame: 1234,
+                timestamp_us: 5_000_000,
+                total: 2,
+                index: 0,
+                count: 1,
+                nodes: vec![
+                    WireNode::from_mm(0, 12.5, 40.0, 3),
+                    WireNode::from_mm(7, -3.25, 0.01, 2),
+                ],
+            }),
+        ),
+        (
+            "nodes-chunk",
+            2,
+            Message::Nodes(NodesChunk {
+                frame: 1235,
+                timestamp_us: 5_033_333,
+                total: 77,
+                index: 1,
+                count: 2,
+                nodes: vec![WireNode::from_mm(76, 100.0, 200.0, 3)],
+            }),
+        ),
+        (
+            "status",
+            3,
+            Message::Status(Status {
+                fps_in_centi: 3000,
+                fps_out_centi: 2950,
+                drops: 4,
+                superseded: 17,
+                camera: CameraState::Streaming,
+                mode: Mode::Streaming,
+            }),
+        ),
+        (
+            "error",
+            4,
+            Message::Error {
+                code: 1,
+                text: "camera lost".into(),
+            },
+        ),
+        ("pong", 5, Message::Pong { token: 0xDEADBEEF }),
+        ("ack", 0, Message::Ack { seq: 1 }),
+        ("nak", 1, Message::Nak { seq: 1 }),
+        ("request", 2, Message::Request),
+        ("mode", 3, Message::Mode(Mode::OnRequest)),
+        ("ping", 4, Message::Ping { token: 0xDEADBEEF }),
+    ]
+}
+
+fn hex_lines(bytes: &[u8]) -> String {
+    bytes
+        .chunks(16)
+        .map(honeycombd::protocol::hex)
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn block(seq: u16, message: &Message) -> String {
+    let mut enc = Encoder::new();
+    let mut wire = Vec::new();
+    enc.encode(seq, message, &mut wire).unwrap();
+    format!(
+        "frame before COBS:\n{}\non the wire:\n{}",
+        hex_lines(enc.last_raw()),
+        hex_lines(&wire)
+    )
+}
+
+fn doc_block(doc: &str, name: &str) -> Option<String> {
+    let marker = format!("<!-- example {name} -->");
+    let start = doc.find(&marker)? + marker.len();
+    let rest = &doc[start..];
+    let open = rest.find("```text\n")? + "```text\n".len();
+    let close = rest[open..].find("\n```")?;
+    Some(rest[open..open + close].to_string())
+}
+
+#[test]
+fn doc_examples_match_the_encoder() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md"))
+        .expect("docs/protocol.md");
+    let mut wrong = Vec::new();
+    for (name, seq, message) in examples() {
+        let want = block(seq, &message);
+        match doc_block(&doc, name) {
+            Some(got) if got == want => {}
+            got => wrong.push(format!(
+                "example `{name}` is {got:?}; it should be:\n<!-- example {name} -->\n```text\n{want}\n```\n"
+            )),
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
+#[test]
+fn doc_examples_decode_back() {
+    for (name, seq, message) in examples() {
+        let wire = encode(seq, &message).unwrap();
+        let mut frames = Vec::new();
+        Decoder::new().feed(&wire, |r| frames.push(r.expect(name)));
+        assert_eq!(frames, vec![Frame { seq, message }], "{name}");
+    }
+}
+
+#[test]
+fn doc_states_the_crc_test_vector() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md"))
+        .expect("docs/protocol.md");
+    let check = honeycombd::protocol::CRC16.checksum(b"123456789");
+    assert!(
+        doc.contains(&format!("0x{check:04X}")),
+        "doc lacks 0x{check:04X}"
+    );
+    assert!(doc.contains("CRC-16/CCITT-FALSE"));
+}
