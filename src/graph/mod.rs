@@ -1,42 +1,268 @@
-//! The `graph` recipe: from the grey frame to a planar wall/node graph with sub-pixel nodes.
+//! The `graph` recipe (the default): from the grey frame to a planar wall/node graph with
+//! sub-pixel nodes. This module owns the recipe's parameters (`[recipe.graph]`) and the
+//! detector that runs the stages with reused buffers:
+//!
+//! 1. [`ridge`]: automatic polarity, ridge response, threshold (survives uneven light, glare,
+//!    and ignores the wide wall faces and the faint bottom-edge lattice of a tall block);
+//! 2. [`thin`]: hole filling, speck removal, Zhang–Suen thinning;
+//! 3. [`skel`]: skeleton graph with junction clusters, spur pruning, corner splitting;
+//! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
+//!    least-squares intersection of its walls.
 
-use crate::config::Invalid;
-use crate::detection::Detection;
+pub mod fit;
+pub mod ridge;
+pub mod skel;
+pub mod thin;
+
+use crate::config::{check_range, Invalid};
+use crate::detection::{Detection, Edge, Node, Segment};
 use crate::recipe::{Detect, Trace};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
+use std::time::Instant;
 
-/// Parameters of the `graph` recipe (`[recipe.graph]` in the config).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// Parameters of the `graph` recipe (`[recipe.graph]` in the config). Lengths that depend on
+/// the wall thickness are given as multiples of the thickness measured in each frame (the
+/// foreground area over the skeleton length), so they follow the camera's scale by themselves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct GraphParams {}
+pub struct GraphParams {
+    /// Distance in pixels at which a wall pixel must stand above both of its sides: more than
+    /// half the thickest (glued) wall, less than half the smallest cell.
+    pub ridge_radius_px: u32,
+    /// Multiplies the automatic (Otsu) threshold of the ridge response.
+    pub threshold_scale: f64,
+    /// Lowest ridge height, in grey levels, that counts as a wall.
+    pub min_contrast: f64,
+    /// Holes in the binarised walls smaller than this many pixels are filled.
+    pub max_hole_px: u32,
+    /// Wall pieces smaller than this many pixels are removed before thinning.
+    pub min_blob_px: u32,
+    /// Spurs (a free end on a junction) shorter than this many wall thicknesses are pruned.
+    pub spur_len: f64,
+    /// Junctions closer than this many wall thicknesses are one node.
+    pub merge_len: f64,
+    /// A chain bends into a new wall where it leaves its chord by more than this many wall
+    /// thicknesses.
+    pub corner_tol: f64,
+    /// Fitted walls whose ridge points scatter more than this many pixels (RMS) from their
+    /// line are rejected.
+    pub max_residual_px: f64,
+}
+
+impl Default for GraphParams {
+    fn default() -> Self {
+        GraphParams {
+            ridge_radius_px: 4,
+            threshold_scale: 1.0,
+            min_contrast: 12.0,
+            max_hole_px: 60,
+            min_blob_px: 30,
+            spur_len: 2.5,
+            merge_len: 1.5,
+            corner_tol: 0.6,
+            max_residual_px: 1.0,
+        }
+    }
+}
 
 impl GraphParams {
     pub fn validate(&self) -> Result<(), Invalid> {
+        check_range("ridge_radius_px", self.ridge_radius_px, 1, 20)?;
+        check_range("threshold_scale", self.threshold_scale, 0.1, 10.0)?;
+        check_range("min_contrast", self.min_contrast, 0.0, 255.0)?;
+        check_range("max_hole_px", self.max_hole_px, 0, 100_000)?;
+        check_range("min_blob_px", self.min_blob_px, 0, 100_000)?;
+        check_range("spur_len", self.spur_len, 0.0, 50.0)?;
+        check_range("merge_len", self.merge_len, 0.0, 50.0)?;
+        check_range("corner_tol", self.corner_tol, 0.05, 20.0)?;
+        check_range("max_residual_px", self.max_residual_px, 0.05, 20.0)?;
         Ok(())
     }
 }
 
-/// The `graph` recipe with its scratch buffers.
+/// The `graph` recipe with its scratch buffers, reused from frame to frame.
 pub struct GraphDetector {
     params: GraphParams,
+    smooth_tmp: Vec<u16>,
+    smoothed: Vec<u8>,
+    response: Vec<u8>,
+    binary: Vec<u8>,
+    stack: Vec<u32>,
+    seen: Vec<bool>,
+    cand: Vec<u32>,
+    del: Vec<u32>,
+    topo: skel::Topology,
+    lines: Vec<fit::WallLine>,
+    keep: Vec<bool>,
+    fit_scratch: fit::FitScratch,
+    positions: Vec<[f64; 2]>,
+    degree: Vec<u32>,
+    ids: Vec<u32>,
 }
 
 impl GraphDetector {
     pub fn new(params: &GraphParams) -> GraphDetector {
         GraphDetector {
             params: params.clone(),
+            smooth_tmp: Vec::new(),
+            smoothed: Vec::new(),
+            response: Vec::new(),
+            binary: Vec::new(),
+            stack: Vec::new(),
+            seen: Vec::new(),
+            cand: Vec::new(),
+            del: Vec::new(),
+            topo: skel::Topology::default(),
+            lines: Vec::new(),
+            keep: Vec::new(),
+            fit_scratch: fit::FitScratch::default(),
+            positions: Vec::new(),
+            degree: Vec::new(),
+            ids: Vec::new(),
         }
     }
 }
 
+fn binary_image(px: &[u8], width: usize, height: usize) -> GrayImage {
+    GrayImage::from_raw(
+        width as u32,
+        height as u32,
+        px.iter().map(|&v| v * 255).collect(),
+    )
+    .expect("buffer matches the size")
+}
+
 impl Detect for GraphDetector {
-    fn detect(&mut self, gray: &GrayImage, _trace: &mut Trace) -> Detection {
-        let _ = &self.params;
-        Detection {
+    fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection {
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
+        let mut det = Detection {
             width: gray.width(),
             height: gray.height(),
             ..Detection::default()
+        };
+        let p = &self.params;
+        let d = p.ridge_radius_px as usize;
+        if w < 2 * d + 3 || h < 2 * d + 3 {
+            return det;
         }
+        let started = Instant::now();
+        ridge::smooth(
+            gray.as_raw(),
+            w,
+            h,
+            &mut self.smooth_tmp,
+            &mut self.smoothed,
+        );
+        let bright = ridge::walls_are_bright(&self.smoothed, w, h, d);
+        ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
+        let otsu = ridge::otsu_nonzero(&self.response) as f64;
+        let level = (otsu * p.threshold_scale).max(p.min_contrast).min(255.0) as u8;
+        self.binary.clear();
+        self.binary
+            .extend(self.response.iter().map(|&r| (r >= level) as u8));
+        thin::clear_frame(&mut self.binary, w, h);
+        trace.time("binarise", started);
+        trace.image("binary", || binary_image(&self.binary, w, h));
+
+        let started = Instant::now();
+        let (bin, stack, seen) = (&mut self.binary, &mut self.stack, &mut self.seen);
+        thin::flip_small_components(bin, w, h, 0, p.max_hole_px as usize, stack, seen);
+        thin::flip_small_components(bin, w, h, 1, p.min_blob_px as usize, stack, seen);
+        let foreground = bin.iter().filter(|&&v| v == 1).count();
+        thin::thin(bin, w, h, &mut self.cand, &mut self.del);
+        let skeleton = bin.iter().filter(|&&v| v == 1).count();
+        trace.time("thin", started);
+        trace.image("skeleton", || binary_image(&self.binary, w, h));
+
+        // Wall thickness of this frame: area over length of the wall pixels.
+        let thickness = if skeleton > 0 {
+            (foreground as f64 / skeleton as f64).clamp(1.0, 20.0)
+        } else {
+            1.0
+        } as f32;
+        let started = Instant::now();
+        let simplify = skel::Simplify {
+            spur_len: p.spur_len as f32 * thickness + 2.0,
+            merge_len: p.merge_len as f32 * thickness + 1.0,
+            corner_tol: (p.corner_tol as f32 * thickness).max(1.5),
+            gap_len: 0.0,
+        };
+        self.topo.build(&self.binary, w, h, &simplify);
+        trace.time("graph", started);
+
+        let started = Instant::now();
+        let fit_params = fit::FitParams {
+            trim: thickness + 1.0,
+            half_width: 1.5 * thickness + 2.0,
+            min_contrast: p.min_contrast as f32,
+        };
+        fit::fit_walls(
+            gray,
+            bright,
+            &self.topo,
+            &fit_params,
+            &mut self.lines,
+            &mut self.fit_scratch,
+        );
+        self.keep.clear();
+        let max_residual = p.max_residual_px as f32;
+        self.keep.extend(
+            self.lines
+                .iter()
+                .map(|l| l.support >= 0.5 && l.residual <= max_residual),
+        );
+        fit::place_nodes(&self.topo, &self.lines, &self.keep, &mut self.positions);
+        trace.time("fit", started);
+
+        // Output: nodes with at least one accepted wall, renumbered densely.
+        self.degree.clear();
+        self.degree.resize(self.topo.nodes.len(), 0);
+        for (wall, &k) in self.topo.walls.iter().zip(&self.keep) {
+            if k {
+                self.degree[wall.a as usize] += 1;
+                self.degree[wall.b as usize] += 1;
+            }
+        }
+        self.ids.clear();
+        self.ids.resize(self.topo.nodes.len(), u32::MAX);
+        for (i, &deg) in self.degree.iter().enumerate() {
+            if deg > 0 {
+                let [x, y] = self.positions[i];
+                self.ids[i] = det.nodes.len() as u32;
+                det.nodes.push(Node {
+                    id: det.nodes.len() as u32,
+                    x,
+                    y,
+                    degree: deg.min(255) as u8,
+                });
+            }
+        }
+        for (wall, &k) in self.topo.walls.iter().zip(&self.keep) {
+            if k {
+                let (a, b) = (self.ids[wall.a as usize], self.ids[wall.b as usize]);
+                det.edges.push(Edge { a, b });
+                let (pa, pb) = (det.nodes[a as usize], det.nodes[b as usize]);
+                det.segments.push(Segment {
+                    x1: pa.x,
+                    y1: pa.y,
+                    x2: pb.x,
+                    y2: pb.y,
+                });
+            }
+        }
+        trace.image("walls", || {
+            let mut img = GrayImage::new(w as u32, h as u32);
+            for s in &det.segments {
+                imageproc::drawing::draw_line_segment_mut(
+                    &mut img,
+                    (s.x1 as f32, s.y1 as f32),
+                    (s.x2 as f32, s.y2 as f32),
+                    image::Luma([255]),
+                );
+            }
+            img
+        });
+        det
     }
 }

@@ -1,0 +1,491 @@
+//! The skeleton graph of the `graph` recipe: traces the one-pixel skeleton into junction
+//! clusters, ends and pixel chains between them, prunes spurs, merges junction clusters that
+//! belong to one node, joins chains through nodes of degree two, and splits each chain at its
+//! corners so that every piece is one straight wall.
+
+use super::thin::{neighbour_offsets, pattern};
+
+const NONE: u32 = u32::MAX;
+
+/// A node of the skeleton graph before fitting: the centroid of its skeleton pixels.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SkelNode {
+    pub x: f32,
+    pub y: f32,
+}
+
+/// One straight wall of the skeleton graph: its end nodes and the range of its skeleton pixels
+/// (ordered from `a` to `b`) in [`Topology::points`].
+#[derive(Debug, Clone, Copy)]
+pub struct SkelWall {
+    pub a: u32,
+    pub b: u32,
+    pub start: u32,
+    pub len: u32,
+}
+
+/// How the skeleton is simplified, in pixels.
+#[derive(Debug, Clone, Copy)]
+pub struct Simplify {
+    /// Chains from a junction to a free end shorter than this are spurs.
+    pub spur_len: f32,
+    /// Junction clusters joined by a chain shorter than this are one node.
+    pub merge_len: f32,
+    /// A chain bends into a new wall where it leaves its chord by more than this.
+    pub corner_tol: f32,
+    /// Free ends facing another node or end across at most this gap are joined to it.
+    pub gap_len: f32,
+}
+
+/// The traced and simplified skeleton graph, with reusable buffers.
+#[derive(Debug, Default)]
+pub struct Topology {
+    pub nodes: Vec<SkelNode>,
+    pub walls: Vec<SkelWall>,
+    pub points: Vec<[f32; 2]>,
+    // Scratch.
+    label: Vec<u32>,
+    node_sum: Vec<[f64; 3]>,
+    node_pixels: Vec<u32>,
+    node_pixel_start: Vec<u32>,
+    stack: Vec<u32>,
+    visited: Vec<bool>,
+    chain: Vec<u32>,
+    edges: Vec<RawEdge>,
+    parent: Vec<u32>,
+    degree: Vec<u32>,
+    adj_start: Vec<u32>,
+    adj: Vec<u32>,
+    used: Vec<bool>,
+    path: Vec<[f32; 2]>,
+    split: Vec<usize>,
+    width: usize,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct RawEdge {
+    a: u32,
+    b: u32,
+    start: u32,
+    len: u32,
+    alive: bool,
+}
+
+impl Topology {
+    /// Builds the graph of a one-pixel skeleton (frame clear) and simplifies it.
+    pub fn build(&mut self, skel: &[u8], width: usize, height: usize, s: &Simplify) {
+        self.trace(skel, width, height);
+        self.simplify(s);
+        self.make_walls(s);
+        self.bridge_gaps(s, width, height);
+    }
+
+    fn find(&mut self, mut n: u32) -> u32 {
+        while self.parent[n as usize] != n {
+            let p = self.parent[n as usize];
+            self.parent[n as usize] = self.parent[p as usize];
+            n = p;
+        }
+        n
+    }
+
+    fn trace(&mut self, skel: &[u8], width: usize, height: usize) {
+        let offs = neighbour_offsets(width);
+        self.width = width;
+        let n = width * height;
+        self.label.clear();
+        self.label.resize(n, NONE);
+        self.visited.clear();
+        self.visited.resize(n, false);
+        self.node_sum.clear();
+        self.node_pixels.clear();
+        self.node_pixel_start.clear();
+        self.chain.clear();
+        self.edges.clear();
+        let count = |p: usize| pattern(skel, p, &offs).count_ones();
+        // Junction clusters: 8-connected groups of pixels with three or more neighbours.
+        for y in 1..height - 1 {
+            for x in 1..width - 1 {
+                let p = y * width + x;
+                if skel[p] == 0 || self.label[p] != NONE {
+                    continue;
+                }
+                let c = count(p);
+                if c == 2 {
+                    continue;
+                }
+                let id = self.node_sum.len() as u32;
+                self.node_pixel_start.push(self.node_pixels.len() as u32);
+                let mut sum = [0f64; 3];
+                self.label[p] = id;
+                if c >= 3 {
+                    self.stack.clear();
+                    self.stack.push(p as u32);
+                    while let Some(q) = self.stack.pop() {
+                        let q = q as usize;
+                        self.node_pixels.push(q as u32);
+                        sum[0] += (q % width) as f64;
+                        sum[1] += (q / width) as f64;
+                        sum[2] += 1.0;
+                        for &o in &offs {
+                            let r = (q as isize + o) as usize;
+                            if skel[r] == 1 && self.label[r] == NONE && count(r) >= 3 {
+                                self.label[r] = id;
+                                self.stack.push(r as u32);
+                            }
+                        }
+                    }
+                } else {
+                    // An end (one neighbour) or an isolated pixel (none).
+                    self.node_pixels.push(p as u32);
+                    sum = [x as f64, y as f64, 1.0];
+                }
+                self.node_sum.push(sum);
+            }
+        }
+        self.node_pixel_start.push(self.node_pixels.len() as u32);
+        // Chains from every node pixel to the next node.
+        let node_count = self.node_sum.len();
+        for id in 0..node_count as u32 {
+            let (s, e) = (
+                self.node_pixel_start[id as usize] as usize,
+                self.node_pixel_start[id as usize + 1] as usize,
+            );
+            for i in s..e {
+                let p = self.node_pixels[i] as usize;
+                for &o in &offs {
+                    let q = (p as isize + o) as usize;
+                    if skel[q] == 0 {
+                        continue;
+                    }
+                    let lq = self.label[q];
+                    if lq == id {
+                        continue;
+                    }
+                    if lq != NONE {
+                        // Two nodes touching: an edge without chain pixels, made once.
+                        if id < lq
+                            && !self
+                                .edges
+                                .iter()
+                                .rev()
+                                .take(8)
+                                .any(|e| e.len == 0 && e.a == id && e.b == lq)
+                        {
+                            self.edges.push(RawEdge {
+                                a: id,
+                                b: lq,
+                                start: self.chain.len() as u32,
+                                len: 0,
+                                alive: true,
+                            });
+                        }
+                        continue;
+                    }
+                    if self.visited[q] {
+                        continue;
+                    }
+                    self.trace_chain(skel, &offs, id, p, q);
+                }
+            }
+        }
+        self.nodes.clear();
+        self.nodes.extend(self.node_sum.iter().map(|s| SkelNode {
+            x: (s[0] / s[2]) as f32,
+            y: (s[1] / s[2]) as f32,
+        }));
+    }
+
+    fn trace_chain(&mut self, skel: &[u8], offs: &[isize; 8], from: u32, p: usize, q: usize) {
+        let start = self.chain.len();
+        let (mut prev, mut cur) = (p, q);
+        let end = loop {
+            self.visited[cur] = true;
+            self.chain.push(cur as u32);
+            let steps = self.chain.len() - start;
+            let mut next = NONE as usize;
+            let mut reached = NONE;
+            // 4-neighbours first so a diagonal shortcut never skips a chain pixel.
+            for &k in &[0usize, 2, 4, 6, 1, 3, 5, 7] {
+                let r = (cur as isize + offs[k]) as usize;
+                if r == prev || skel[r] == 0 {
+                    continue;
+                }
+                let lr = self.label[r];
+                if lr != NONE {
+                    if lr != from || steps >= 3 {
+                        reached = lr;
+                        break;
+                    }
+                } else if !self.visited[r] && next == NONE as usize {
+                    next = r;
+                }
+            }
+            if reached != NONE {
+                break reached;
+            }
+            if next == NONE as usize {
+                break NONE;
+            }
+            prev = cur;
+            cur = next;
+        };
+        if end == NONE {
+            // A chain that runs into itself without a node: not a wall.
+            return;
+        }
+        self.edges.push(RawEdge {
+            a: from,
+            b: end,
+            start: start as u32,
+            len: (self.chain.len() - start) as u32,
+            alive: true,
+        });
+    }
+
+    fn edge_length(&self, e: &RawEdge) -> f32 {
+        let (a, b) = (self.nodes[e.a as usize], self.nodes[e.b as usize]);
+        let chord = ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt();
+        chord.max(e.len as f32)
+    }
+
+    fn recount_degrees(&mut self) {
+        self.degree.clear();
+        self.degree.resize(self.nodes.len(), 0);
+        for i in 0..self.edges.len() {
+            let e = self.edges[i];
+            if !e.alive {
+                continue;
+            }
+            let (a, b) = (self.find(e.a), self.find(e.b));
+            self.degree[a as usize] += 1;
+            self.degree[b as usize] += 1;
+        }
+    }
+
+    fn simplify(&mut self, s: &Simplify) {
+        self.parent.clear();
+        self.parent.extend(0..self.nodes.len() as u32);
+        // Spurs go first, in a few rounds: removing one can expose the next.
+        for _ in 0..3 {
+            self.recount_degrees();
+            let mut removed = false;
+            for i in 0..self.edges.len() {
+                let e = self.edges[i];
+                if !e.alive {
+                    continue;
+                }
+                let (a, b) = (self.find(e.a), self.find(e.b));
+                let (da, db) = (self.degree[a as usize], self.degree[b as usize]);
+                let len = self.edge_length(&e);
+                let spur = (da == 1 && db >= 3) || (db == 1 && da >= 3);
+                let speck = da == 1 && db == 1;
+                if (spur || speck) && len < s.spur_len {
+                    self.edges[i].alive = false;
+                    self.degree[a as usize] -= 1;
+                    self.degree[b as usize] -= 1;
+                    removed = true;
+                }
+            }
+            if !removed {
+                break;
+            }
+        }
+        // Junction clusters joined by a short chain are one node (a thick or glued wall
+        // thins into two close branch points).
+        self.recount_degrees();
+        for i in 0..self.edges.len() {
+            let e = self.edges[i];
+            if !e.alive {
+                continue;
+            }
+            let (a, b) = (self.find(e.a), self.find(e.b));
+            if a == b {
+                if self.edge_length(&e) < 3.0 * s.merge_len {
+                    self.edges[i].alive = false;
+                }
+                continue;
+            }
+            if self.degree[a as usize] >= 3
+                && self.degree[b as usize] >= 3
+                && self.edge_length(&e) < s.merge_len
+            {
+                self.edges[i].alive = false;
+                let total = self.degree[a as usize] + self.degree[b as usize] - 2;
+                self.parent[b as usize] = a;
+                self.degree[a as usize] = total;
+                // Merged position: weighted by pixel count, refined later by the wall fit.
+                let (sa, sb) = (self.node_sum[a as usize], self.node_sum[b as usize]);
+                let sum = [sa[0] + sb[0], sa[1] + sb[1], sa[2] + sb[2]];
+                self.node_sum[a as usize] = sum;
+                self.nodes[a as usize] = SkelNode {
+                    x: (sum[0] / sum[2]) as f32,
+                    y: (sum[1] / sum[2]) as f32,
+                };
+            }
+        }
+        for i in 0..self.edges.len() {
+            let (a, b) = (self.edges[i].a, self.edges[i].b);
+            self.edges[i].a = self.find(a);
+            self.edges[i].b = self.find(b);
+            if self.edges[i].a == self.edges[i].b {
+                self.edges[i].alive = false;
+            }
+        }
+        self.recount_degrees();
+    }
+
+    /// Walks chains through nodes of degree two and splits the joined pixel paths at corners.
+    fn make_walls(&mut self, s: &Simplify) {
+        let n = self.nodes.len();
+        self.adj_start.clear();
+        self.adj_start.resize(n + 1, 0);
+        for e in self.edges.iter().filter(|e| e.alive) {
+            self.adj_start[e.a as usize + 1] += 1;
+            self.adj_start[e.b as usize + 1] += 1;
+        }
+        for i in 0..n {
+            self.adj_start[i + 1] += self.adj_start[i];
+        }
+        self.adj.clear();
+        self.adj.resize(self.adj_start[n] as usize, 0);
+        let mut fill: Vec<u32> = self.adj_start[..n].to_vec();
+        for (i, e) in self.edges.iter().enumerate().filter(|(_, e)| e.alive) {
+            for v in [e.a, e.b] {
+                self.adj[fill[v as usize] as usize] = i as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        self.used.clear();
+        self.used.resize(self.edges.len(), false);
+        self.walls.clear();
+        self.points.clear();
+        for first in 0..self.edges.len() {
+            if !self.edges[first].alive || self.used[first] {
+                continue;
+            }
+            let e = self.edges[first];
+            let start = if self.degree[e.a as usize] != 2 {
+                e.a
+            } else if self.degree[e.b as usize] != 2 {
+                e.b
+            } else {
+                continue; // inside a path; reached from its end (or an isolated ring)
+            };
+            let end = self.walk_path(start, first as u32);
+            self.split_path(start, end, s);
+        }
+    }
+
+    /// Collects the pixel path from `start` along `edge` through degree-two nodes into
+    /// `self.path` and returns the node where it ends.
+    fn walk_path(&mut self, start: u32, edge: u32) -> u32 {
+        self.path.clear();
+        let w = self.width;
+        let xy = |p: u32| [(p as usize % w) as f32, (p as usize / w) as f32];
+        let (mut node, mut edge) = (start, edge);
+        loop {
+            self.used[edge as usize] = true;
+            let e = self.edges[edge as usize];
+            let chain = &self.chain[e.start as usize..(e.start + e.len) as usize];
+            let forward = e.a == node;
+            if forward {
+                self.path.extend(chain.iter().map(|&p| xy(p)));
+            } else {
+                self.path.extend(chain.iter().rev().map(|&p| xy(p)));
+            }
+            node = if forward { e.b } else { e.a };
+            if self.degree[node as usize] != 2 || node == start {
+                return node;
+            }
+            let c = self.nodes[node as usize];
+            self.path.push([c.x, c.y]);
+            let (s, t) = (
+                self.adj_start[node as usize] as usize,
+                self.adj_start[node as usize + 1] as usize,
+            );
+            match self.adj[s..t].iter().find(|&&x| !self.used[x as usize]) {
+                Some(&next) => edge = next,
+                None => return node,
+            }
+        }
+    }
+
+    /// Splits the path in `self.path` between nodes `a` and `b` at its corners
+    /// (Douglas–Peucker) and appends one wall per straight piece.
+    fn split_path(&mut self, a: u32, b: u32, s: &Simplify) {
+        let na = self.nodes[a as usize];
+        let nb = self.nodes[b as usize];
+        let base = self.points.len();
+        self.points.push([na.x, na.y]);
+        self.points.extend_from_slice(&self.path);
+        self.points.push([nb.x, nb.y]);
+        let last = self.points.len() - base - 1;
+        self.split.clear();
+        self.split.push(0);
+        self.split.push(last);
+        // Iterative Douglas–Peucker over (from, to) index pairs.
+        self.stack.clear();
+        self.stack.push(0);
+        self.stack.push(last as u32);
+        let min_piece = 2.0 * s.corner_tol;
+        while let Some(to) = self.stack.pop() {
+            let from = self.stack.pop().unwrap() as usize;
+            let to = to as usize;
+            if to <= from + 1 {
+                continue;
+            }
+            let p = self.points[base + from];
+            let q = self.points[base + to];
+            let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+            let chord = (dx * dx + dy * dy).sqrt();
+            let (mut far, mut far_d) = (0usize, 0f32);
+            for k in from + 1..to {
+                let r = self.points[base + k];
+                let d = if chord > 1e-3 {
+                    ((r[0] - p[0]) * dy - (r[1] - p[1]) * dx).abs() / chord
+                } else {
+                    ((r[0] - p[0]).powi(2) + (r[1] - p[1]).powi(2)).sqrt()
+                };
+                if d > far_d {
+                    far_d = d;
+                    far = k;
+                }
+            }
+            if far_d <= s.corner_tol {
+                continue;
+            }
+            let r = self.points[base + far];
+            let dist = |u: [f32; 2]| ((u[0] - r[0]).powi(2) + (u[1] - r[1]).powi(2)).sqrt();
+            if dist(p) < min_piece || dist(q) < min_piece {
+                continue;
+            }
+            self.split.push(far);
+            self.stack.push(from as u32);
+            self.stack.push(far as u32);
+            self.stack.push(far as u32);
+            self.stack.push(to as u32);
+        }
+        self.split.sort_unstable();
+        let mut prev_node = a;
+        for i in 1..self.split.len() {
+            let (i0, i1) = (self.split[i - 1], self.split[i]);
+            let node = if i1 == last {
+                b
+            } else {
+                let r = self.points[base + i1];
+                self.nodes.push(SkelNode { x: r[0], y: r[1] });
+                self.nodes.len() as u32 - 1
+            };
+            self.walls.push(SkelWall {
+                a: prev_node,
+                b: node,
+                start: (base + i0 + 1) as u32,
+                len: (i1 - i0).saturating_sub(1) as u32,
+            });
+            prev_node = node;
+        }
+    }
+
+    fn bridge_gaps(&mut self, _s: &Simplify, _width: usize, _height: usize) {}
+}
