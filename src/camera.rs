@@ -493,6 +493,8 @@ pub struct Camera {
     backoff: Duration,
     retry_at: Instant,
     failed_attempts: u32,
+    /// Bad frames not yet reported (a drain can find several).
+    pending_bad: std::collections::VecDeque<(u64, String)>,
 }
 
 /// An open, streaming device with its mapped buffers.
@@ -502,8 +504,9 @@ struct Stream {
     fd: i32,
     buffers: Vec<Mapped>,
     stride: usize,
-    /// Buffers we hold because QBUF failed; queued again on the next poll.
-    unqueued: Vec<u32>,
+    /// Buffers (with the seq of their frame) we hold because QBUF failed; queued again on
+    /// the next poll.
+    unqueued: Vec<(u64, u32)>,
     /// The first frame after STREAMON is often garbage (half-exposed, stale DMA): dropped.
     first_frame_pending: bool,
 }
@@ -519,8 +522,9 @@ unsafe impl Send for Stream {}
 
 impl Camera {
     /// Opens the configured device, negotiates the format, size and rate, sets the controls
-    /// and starts streaming. Errors here are fatal (bad config, no such device, format not
-    /// offered); after this first success a failing camera is re-opened, not reported.
+    /// and starts streaming. Input errors are returned (bad config, no such device, format,
+    /// size or control not offered); a device that opens but fails to stream (busy, STREAMON
+    /// error) starts out lost and is re-opened with back-off like any later failure.
     pub fn open(config: &CameraConfig) -> anyhow::Result<Camera> {
         config
             .validate()
@@ -528,27 +532,38 @@ impl Camera {
         let format = config
             .pixel_format()
             .map_err(|i| crate::input_error(i.reason))?;
-        let stream = Stream::open(config, format)?;
-        log::info!(
-            "camera {}: streaming {} {}x{} at {} fps with {} buffers",
-            config.device.display(),
-            format,
-            config.width,
-            config.height,
-            config.fps,
-            stream.buffers.len()
-        );
-        Ok(Camera {
+        let mut camera = Camera {
             config: config.clone(),
             format,
-            stream: Some(stream),
-            state: State::Streaming,
+            stream: None,
+            state: State::Lost,
             counters: SourceCounters::default(),
             next_seq: 0,
             backoff: Duration::from_millis(config.reopen_min_ms),
             retry_at: Instant::now(),
             failed_attempts: 0,
-        })
+            pending_bad: Default::default(),
+        };
+        match Stream::open(config, format) {
+            Ok(stream) => {
+                log::info!(
+                    "camera {}: streaming {} {}x{} at {} fps with {} buffers",
+                    config.device.display(),
+                    format,
+                    config.width,
+                    config.height,
+                    config.fps,
+                    stream.buffers.len()
+                );
+                camera.stream = Some(stream);
+                camera.state = State::Streaming;
+            }
+            // A wrong config stays wrong: stop with its one line.
+            Err(e) if e.chain().any(|c| c.is::<crate::InputError>()) => return Err(e),
+            // The device exists but fails to start (busy, STREAMON error): retry as for a loss.
+            Err(e) => camera.lose(&format!("{e:#}")),
+        }
+        Ok(camera)
     }
 
     /// Closes the device after a failure and schedules the first re-open attempt.
@@ -600,11 +615,16 @@ impl Camera {
 
 impl Source for Camera {
     fn next(&mut self) -> anyhow::Result<Next> {
+        // Bad frames found while draining are reported one per call, so each is counted.
+        if let Some((seq, reason)) = self.pending_bad.pop_front() {
+            return Ok(Next::Bad { seq, reason });
+        }
         let Some(stream) = self.stream.as_mut() else {
             self.try_reopen();
             return Ok(Next::Idle);
         };
         stream.requeue_held();
+        let mut bad = Vec::new();
         let timeout = self.config.dequeue_timeout_ms;
         match stream.wait(timeout) {
             Ok(true) => {}
@@ -618,8 +638,7 @@ impl Source for Camera {
             }
         }
         // Drain the queue: the newest good buffer wins, older ones go back to the driver.
-        let mut newest: Option<v4l2_buffer> = None;
-        let mut bad: Option<(u64, String)> = None;
+        let mut newest: Option<(u64, v4l2_buffer)> = None;
         loop {
             let buf = match stream.dequeue() {
                 Ok(Some(buf)) => buf,
@@ -634,36 +653,42 @@ impl Source for Camera {
             if let Err(reason) =
                 stream.check(&buf, self.format, self.config.width, self.config.height)
             {
-                self.counters.bad += 1;
-                log::warn!(
-                    "camera {}: frame {seq} is bad, skipped: {reason}",
-                    self.config.device.display()
-                );
-                bad = Some((seq, reason));
-                stream.queue(buf.index);
+                bad.push((seq, reason));
+                stream.queue(seq, buf.index, &mut bad);
                 continue;
             }
-            if let Some(older) = newest.replace(buf) {
+            if let Some((older_seq, older)) = newest.replace((seq, buf)) {
                 self.counters.skipped += 1;
-                stream.queue(older.index);
+                stream.queue(older_seq, older.index, &mut bad);
             }
         }
-        let Some(buf) = newest else {
-            return Ok(match bad {
+        let frame = newest.map(|(seq, buf)| {
+            let frame = RawFrame {
+                seq,
+                timestamp_us: timestamp_us(&buf),
+                format: self.format,
+                width: self.config.width,
+                height: self.config.height,
+                data: stream.copy_out(&buf, self.format, self.config.width, self.config.height),
+            };
+            stream.queue(seq, buf.index, &mut bad);
+            frame
+        });
+        for (seq, reason) in bad {
+            self.counters.bad += 1;
+            log::debug!(
+                "camera {}: frame {seq} is bad: {reason}",
+                self.config.device.display()
+            );
+            self.pending_bad.push_back((seq, reason));
+        }
+        Ok(match frame {
+            Some(frame) => Next::Frame(frame),
+            None => match self.pending_bad.pop_front() {
                 Some((seq, reason)) => Next::Bad { seq, reason },
                 None => Next::Idle,
-            });
-        };
-        let frame = RawFrame {
-            seq: self.next_seq - 1,
-            timestamp_us: timestamp_us(&buf),
-            format: self.format,
-            width: self.config.width,
-            height: self.config.height,
-            data: stream.copy_out(&buf, self.format, self.config.width, self.config.height),
-        };
-        stream.queue(buf.index);
-        Ok(Next::Frame(frame))
+            },
+        })
     }
 
     fn state(&self) -> &'static str {
@@ -898,20 +923,28 @@ impl Stream {
         }
     }
 
-    /// Gives a buffer back to the driver; if that fails the buffer is held and retried on the
-    /// next poll, so a transient QBUF error costs one frame, not one buffer for good.
-    fn queue(&mut self, index: u32) {
+    /// Gives a buffer back to the driver. If that fails the frame it held counts as bad and
+    /// the buffer is held and queued again on the next poll, so a transient QBUF error costs
+    /// one frame, not one buffer for good.
+    fn queue(&mut self, seq: u64, index: u32, bad: &mut Vec<(u64, String)>) {
         if let Err(e) = self.ioctl(v4l::v4l2::vidioc::VIDIOC_QBUF, &mut buffer_desc(index)) {
-            log::warn!(
-                "camera: VIDIOC_QBUF of buffer {index} failed ({e}), retrying on the next frame"
-            );
-            self.unqueued.push(index);
+            bad.push((
+                seq,
+                format!("VIDIOC_QBUF of its buffer {index} failed: {e}"),
+            ));
+            self.unqueued.push((seq, index));
         }
     }
 
+    /// Queues the buffers a failed QBUF left with us; the frames they held are counted already.
     fn requeue_held(&mut self) {
-        for index in std::mem::take(&mut self.unqueued) {
-            self.queue(index);
+        for (seq, index) in std::mem::take(&mut self.unqueued) {
+            if self
+                .ioctl(v4l::v4l2::vidioc::VIDIOC_QBUF, &mut buffer_desc(index))
+                .is_err()
+            {
+                self.unqueued.push((seq, index));
+            }
         }
     }
 

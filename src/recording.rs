@@ -509,7 +509,7 @@ impl Source for Replay {
         Ok(match read {
             Ok(frame) => Next::Frame(frame),
             Err((seq, reason)) => {
-                log::warn!("replay: frame {seq} is bad, skipped: {reason}");
+                log::debug!("replay: frame {seq} is bad: {reason}");
                 self.counters.bad += 1;
                 Next::Bad { seq, reason }
             }
