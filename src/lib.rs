@@ -24,6 +24,7 @@ pub mod calibration;
 pub mod camera;
 pub mod cli;
 pub mod config;
+pub mod daemon;
 pub mod detection;
 pub mod eval;
 pub mod frame;

@@ -1,11 +1,15 @@
-//! `honeycombd replay`.
+//! `honeycombd replay SOURCE`: a recording, an image directory or one image through the same
+//! pipeline and sinks as the live daemon. Flags override the config.
 
+use crate::config::Config;
+use crate::recording::{Replay, ReplayOptions};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// A recording directory, a directory of PNG/JPEG/PGM images, or one image.
     pub source: PathBuf,
+    /// Config file (default /etc/honeycombd/honeycombd.toml when it exists).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Write JSON lines here (`-` for stdout).
@@ -23,6 +27,27 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`replay` is not implemented yet")
+    let mut config = Config::load_or_default(args.config.as_ref())?;
+    if let Some(json) = args.json {
+        config.output.json = json;
+    }
+    if let Some(port) = args.serial {
+        anyhow::bail!(
+            "--serial {}: the serial sink is not wired yet",
+            port.display()
+        );
+    }
+    crate::logging::init(&config.logging);
+    let notifier = crate::notify::Notifier::from_env()?;
+    let stop = crate::daemon::stop_on_signal(notifier.clone())?;
+    let source = Replay::open(
+        &args.source,
+        ReplayOptions {
+            realtime: args.realtime,
+            looping: args.looping,
+        },
+    )?;
+    let sinks = crate::daemon::sinks_from_config(&config)?;
+    crate::daemon::serve(&config, Box::new(source), sinks, notifier, stop)?;
+    Ok(())
 }
