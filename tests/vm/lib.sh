@@ -162,9 +162,10 @@ term_ok() {
   note "SIGTERM: exit 0 after $STOP_SECS s"
 }
 
-# log_count NAME REGEX: lines of the daemon's log (stderr and stdout) matching REGEX (any case).
+# log_count NAME REGEX: lines of the daemon's log (stderr and stdout) matching REGEX (any case),
+# not counting the statistics lines, which repeat the camera's state every second.
 log_count() {
-  grep -Eic "$2" "$T/$1.out" 2>/dev/null || true
+  grep -v 'fps in .* out' "$T/$1.out" 2>/dev/null | grep -Eic "$2" || true
 }
 
 # log_grew NAME REGEX BEFORE: status 0 when more than BEFORE log lines match REGEX.
@@ -172,7 +173,8 @@ log_grew() {
   [ "$(log_count "$1" "$2")" -gt "$3" ]
 }
 
-# Log lines the scenarios look for: a re-open of the camera, and its loss.
+# Log lines the scenarios look for: a re-open of the camera, and its loss (in a log line of
+# its own or as the camera state of a statistics line).
 REOPEN='re-?open|retry|back-?off'
 LOST='lost|disconnect|unplug|vanish|no such device'
 
@@ -180,6 +182,11 @@ LOST='lost|disconnect|unplug|vanish|no such device'
 # asks for one a second), empty before the first.
 bad_frames() {
   grep -Eo 'bad [0-9]+' "$T/$1.out" 2>/dev/null | tail -n 1 | cut -d' ' -f2
+}
+
+# reported_lost NAME: status 0 once the log says the camera is lost.
+reported_lost() {
+  grep -Eiq "$LOST" "$T/$1.out" 2>/dev/null
 }
 
 # stats_seen NAME: status 0 once the daemon has logged a statistics line.

@@ -1,16 +1,19 @@
-# A failing VIDIOC_STREAMON (vivid fails the next one once) makes the daemon re-open the
-# camera after a back-off, and frames flow.
+# A failing VIDIOC_STREAMON while the camera is being re-opened: a fatal streaming error makes
+# the daemon re-open the camera, vivid fails that re-open's STREAMON once, and the daemon must
+# back off, try again and get frames flowing.
 . /tests/lib.sh
 
 vivid_load
-# Armed before the daemon starts: its first STREAMON fails.
+streaming_daemon streamon
+before="$(log_count streamon "$REOPEN")"
 ctl "$CAP" inject_vidioc_streamon_error=1
-camera_config streamon "$CAP" GREY 640 480 25
-start_at="$(now)"
-daemon streamon
-await_frames streamon 3 30
-took="$(since "$start_at")"
-[ "$(log_count streamon "$REOPEN")" -gt 0 ] ||
-  fail "frames flow but no log line says the camera was re-opened after the STREAMON error: $(log_tail streamon)"
+ctl "$CAP" inject_fatal_streaming_error=1
+frames="$(lines "$T/streamon.jsonl")"
+at="$(now)"
+wait_for 15 log_grew streamon "$REOPEN" "$before" ||
+  fail "no log line about re-opening the camera within 15 s of the fatal error: $(log_tail streamon)"
+await_frames streamon $((frames + 5)) 30
+took="$(since "$at")"
+grep -Ei "$REOPEN|streamon" "$T/streamon.out" | grep -v 'fps in' | tail -n 5
 term_ok streamon
-pass "STREAMON error, re-open logged ($(grep -Ei "$REOPEN" "$T/streamon.out" | head -n 1 | cut -c1-120)), frames after $took s"
+pass "fatal error, then a failing STREAMON on re-open: $(($(log_count streamon "$REOPEN") - before)) re-open log lines, 5 more frames within $took s"

@@ -8,7 +8,7 @@ vivid_load
 streaming_daemon unplug "reopen_max_ms = 2000"
 ctl "$CAP" disconnect=1
 at="$(now)"
-wait_for 10 log_grew unplug "$LOST" 0 ||
+wait_for 10 reported_lost unplug ||
   fail "no log line saying the camera was lost within 10 s of the disconnect: $(log_tail unplug)"
 running unplug || fail "the daemon exited when the camera was unplugged: $(log_tail unplug)"
 

@@ -4,7 +4,7 @@
 vivid_load
 streaming_daemon lost
 ctl "$CAP" disconnect=1
-wait_for 10 log_grew lost "$LOST" 0 ||
+wait_for 10 reported_lost lost ||
   fail "no log line saying the camera was lost within 10 s of the disconnect: $(log_tail lost)"
 sleep 1
 term_ok lost "camera lost"
