@@ -206,6 +206,17 @@ if grep -q '^HCVM LOG ' "$console"; then
   grep '^HCVM LOG ' "$console" | sed 's/^HCVM LOG /  /'
 fi
 
+# A scenario without a result line was cut off by the time limit or a crash: it failed too.
+for script in "$here"/scenarios/*.sh; do
+  name="$(basename "$script" .sh)"
+  name="${name#[0-9][0-9]-}"
+  if [ -n "$only" ] && ! printf ' %s ' "$only" | grep -q " $name "; then continue; fi
+  if ! grep -q "^HCVM RESULT $name " "$console"; then
+    printf '%-22s %-6s %7s  %s\n' "$name" FAIL - "no result: the VM stopped first"
+    failed=$((failed + 1))
+  fi
+done
+
 if ! grep -q '^HCVM DONE' "$console"; then
   failed=$((failed + 1))
   if [ "$qemu_status" = 124 ] || [ "$qemu_status" = 137 ]; then
