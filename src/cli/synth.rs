@@ -1,20 +1,60 @@
-//! `honeycombd synth`.
+//! `honeycombd synth`: writes synthetic frames of a preset with their truth files
+//! (`STEM.png` and `STEM.truth.json`, `STEM = PRESET_SEED`) for seeds `seed..seed+count`.
 
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// What kind of frame (clean, paper, parallax, stretched, small_cells, large_cells, hd,
+    /// defects, backlit).
     #[arg(long)]
     pub preset: String,
+    /// First seed; each seed is a different block, camera and lighting.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Directory to write into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
+    /// How many frames, with seeds `seed`, `seed + 1`, ...
     #[arg(long, default_value_t = 1)]
     pub count: u32,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`synth` is not implemented yet")
+    if !crate::synth::PRESETS.contains(&args.preset.as_str()) {
+        // Same message as the library's, before any directory is created.
+        crate::synth::render(&args.preset, args.seed)?;
+    }
+    if args.count == 0 {
+        return Err(crate::input_error("--count: must be at least 1"));
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        crate::input_error(format!(
+            "{}: cannot create directory: {e}",
+            args.out.display()
+        ))
+    })?;
+    for k in 0..u64::from(args.count) {
+        let seed = args
+            .seed
+            .checked_add(k)
+            .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
+        let (image, truth) = crate::synth::render(&args.preset, seed)?;
+        let stem = format!("{}_{seed}", args.preset);
+        let png = args.out.join(format!("{stem}.png"));
+        image
+            .save(&png)
+            .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", png.display()))?;
+        let json = args.out.join(format!("{stem}.truth.json"));
+        std::fs::write(&json, serde_json::to_string(&truth)?)
+            .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", json.display()))?;
+        println!(
+            "{}: {} nodes, {} walls, cell {:.1} px",
+            png.display(),
+            truth.nodes.len(),
+            truth.edges.len(),
+            truth.cell_size_px
+        );
+    }
+    Ok(())
 }
