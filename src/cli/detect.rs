@@ -1,6 +1,14 @@
-//! `honeycombd detect`.
+//! `honeycombd detect`: runs a recipe on image files and writes the detection JSON (see
+//! `docs/json.md`), optionally with stage timings, every intermediate stage image and an
+//! overlay of the result.
 
-use std::path::PathBuf;
+use crate::config::Config;
+use crate::recipe::{self, Trace};
+use anyhow::Context;
+use image::GrayImage;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -12,13 +20,14 @@ pub struct Args {
     pub recipe: Option<String>,
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Write the JSON here (`-` for stdout).
+    /// Write the JSON here (`-` for stdout, the default).
     #[arg(long)]
     pub json: Option<String>,
-    /// Draw the result on the frame and write it here (PNG).
+    /// Draw the result on the frame and write it here (PNG). With several images, each is
+    /// written as PATH-STEM.png beside it.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
-    /// Write every intermediate stage image into this directory.
+    /// Write every intermediate stage image into this directory as STEM.STAGE.png.
     #[arg(long)]
     pub stages: Option<PathBuf>,
     /// Add per-stage times (`timings_ms`) to the JSON.
@@ -27,6 +36,152 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`detect` is not implemented yet")
+    let config = Config::load_or_default(args.config.as_ref())?;
+    let mut detector = recipe::detector(&config.recipe, args.recipe.as_deref())?;
+    if let Some(dir) = &args.stages {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            crate::input_error(format!(
+                "{}: cannot create stages directory: {e}",
+                dir.display()
+            ))
+        })?;
+    }
+    let several = args.images.len() > 1;
+    let mut results = Vec::new();
+    let mut failures = Vec::new();
+    for path in &args.images {
+        let gray = match load_gray(path) {
+            Ok(g) => g,
+            Err(e) => {
+                failures.push(e);
+                continue;
+            }
+        };
+        let mut trace = Trace {
+            collect_images: args.stages.is_some(),
+            ..Trace::default()
+        };
+        let started = Instant::now();
+        let detection = detector.detect(&gray, &mut trace);
+        let total_ms = started.elapsed().as_secs_f64() * 1e3;
+
+        let mut object = serde_json::to_value(&detection)?;
+        let map = object
+            .as_object_mut()
+            .expect("a detection serialises to an object");
+        map.insert("image".into(), path.display().to_string().into());
+        if args.timings {
+            let mut timings = serde_json::Map::new();
+            for (stage, ms) in &trace.timings_ms {
+                timings.insert(stage.clone(), rounded(*ms));
+            }
+            timings.insert("total".into(), rounded(total_ms));
+            map.insert("timings_ms".into(), timings.into());
+        }
+        results.push(object);
+
+        let stem = path
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
+        if let Some(dir) = &args.stages {
+            for (stage, img) in &trace.images {
+                let out = dir.join(format!("{stem}.{stage}.png"));
+                img.save(&out).map_err(|e| {
+                    crate::input_error(format!("{}: cannot write: {e}", out.display()))
+                })?;
+            }
+        }
+        if let Some(overlay) = &args.overlay {
+            let out = if several {
+                beside(overlay, &stem)
+            } else {
+                overlay.clone()
+            };
+            crate::overlay::draw(&gray, &detection)
+                .save(&out)
+                .map_err(|e| {
+                    crate::input_error(format!("{}: cannot write overlay: {e}", out.display()))
+                })?;
+        }
+    }
+
+    // Whatever was detected is written even when some images failed; the failure follows.
+    if !results.is_empty() || failures.is_empty() {
+        let json = if several {
+            serde_json::Value::Array(results)
+        } else {
+            results.pop().unwrap_or_default()
+        };
+        write_json(args.json.as_deref(), &json)?;
+    }
+    match failures.len() {
+        0 => Ok(()),
+        1 => Err(failures.remove(0)),
+        n => {
+            let first = failures.remove(0);
+            Err(crate::input_error(format!(
+                "{n} images failed; first: {first:#}"
+            )))
+        }
+    }
+}
+
+/// Milliseconds to three decimals: timings are noisy below a microsecond anyway.
+fn rounded(ms: f64) -> serde_json::Value {
+    ((ms * 1e3).round() / 1e3).into()
+}
+
+/// `overlay.png` + `clean_1` → `overlay-clean_1.png`.
+fn beside(path: &Path, stem: &str) -> PathBuf {
+    let base = path.file_stem().unwrap_or_default().to_string_lossy();
+    path.with_file_name(format!("{base}-{stem}.png"))
+}
+
+fn write_json(target: Option<&str>, json: &serde_json::Value) -> anyhow::Result<()> {
+    let mut text = serde_json::to_string(json)?;
+    text.push('\n');
+    match target {
+        None | Some("-") => {
+            let mut out = std::io::stdout().lock();
+            out.write_all(text.as_bytes())
+                .context("writing JSON to stdout")?;
+        }
+        Some(path) => std::fs::write(path, text)
+            .map_err(|e| crate::input_error(format!("{path}: cannot write JSON: {e}")))?,
+    }
+    Ok(())
+}
+
+/// Reads and decodes an image file to grey; every failure is an input error naming the file.
+pub fn load_gray(path: &Path) -> anyhow::Result<GrayImage> {
+    let fail = |what: String| crate::input_error(format!("{}: {what}", path.display()));
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    if bytes.is_empty() {
+        return Err(fail("empty file, not an image".into()));
+    }
+    let format =
+        image::guess_format(&bytes).map_err(|_| fail("not a PNG, JPEG or PGM image".into()))?;
+    if !matches!(
+        format,
+        image::ImageFormat::Png | image::ImageFormat::Jpeg | image::ImageFormat::Pnm
+    ) {
+        return Err(fail(format!(
+            "{format:?} images are not supported (PNG, JPEG or PGM)"
+        )));
+    }
+    let img = image::load_from_memory_with_format(&bytes, format).map_err(|e| {
+        fail(format!(
+            "cannot decode {format:?} image (truncated or corrupt?): {e}"
+        ))
+    })?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(fail(format!(
+            "zero-size image ({}x{})",
+            img.width(),
+            img.height()
+        )));
+    }
+    Ok(crate::vision::gray::to_gray(&img))
 }

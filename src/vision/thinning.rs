@@ -1,0 +1,464 @@
+//! Thinning to a true one-pixel-wide, 8-connected centre line: Guo–Hall's two-subiteration
+//! parallel algorithm (Guo & Hall 1989, "Parallel thinning with two-subiteration algorithms",
+//! algorithm A1), evaluated 64 pixels at a time on [`BitImage`] words, followed by one
+//! sequential pass that removes the staircase pixels parallel thinning leaves at diagonal
+//! steps.
+//!
+//! Guo–Hall rather than Zhang–Suen because Zhang–Suen erases two-pixel-thick diagonal lines
+//! and 2×2 squares entirely, and thin walls of small cells are exactly that.
+
+use super::binary::{east, west, BitImage};
+
+/// Reusable buffers of [`thin_into`]/[`thin_in_place`]: row copies and per-row change
+/// marks, so thinning allocates nothing in steady state.
+#[derive(Debug, Default, Clone)]
+pub struct Thinning {
+    above: Vec<u64>,
+    current: Vec<u64>,
+    /// The pass in which each row last lost a pixel: a pixel's fate can only change when its
+    /// neighbourhood changed since the last pass of the same subiteration.
+    last_change: Vec<u64>,
+}
+
+impl Thinning {
+    pub fn new() -> Thinning {
+        Thinning::default()
+    }
+}
+
+/// Thins `input` into `out`: see [`thin_in_place`].
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::vision::{binary::BitImage, thinning::{thin_into, Thinning}};
+/// let bar = BitImage::from_gray(&gray_image!(
+///     0,   0,   0,   0,   0,   0,   0;
+///     0, 255, 255, 255, 255, 255,   0;
+///     0, 255, 255, 255, 255, 255,   0;
+///     0, 255, 255, 255, 255, 255,   0;
+///     0,   0,   0,   0,   0,   0,   0));
+/// let mut out = BitImage::default();
+/// thin_into(&bar, &mut out, &mut Thinning::new());
+/// assert_eq!(out.to_gray(), gray_image!(
+///     0,   0,   0,   0,   0,   0,   0;
+///     0,   0,   0,   0,   0,   0,   0;
+///     0,   0, 255, 255, 255,   0,   0;
+///     0,   0,   0,   0,   0,   0,   0;
+///     0,   0,   0,   0,   0,   0,   0));
+/// ```
+pub fn thin_into(input: &BitImage, out: &mut BitImage, scratch: &mut Thinning) {
+    out.copy_from(input);
+    thin_in_place(out, scratch);
+}
+
+/// Thins `img` in place to a one-pixel-wide, 8-connected skeleton with the same topology
+/// (components and holes): afterwards no pixel has two perpendicular 4-neighbours unless
+/// removing it would change the connectivity. Pixels outside the image count as background.
+pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
+    let h = img.height() as usize;
+    if h == 0 || img.width() == 0 {
+        return;
+    }
+    scratch.last_change.clear();
+    // As if every row had just changed, so the first pass of each subiteration sees them all.
+    scratch.last_change.resize(h, 1);
+    let mut pass = 2;
+    loop {
+        let mut any = false;
+        for subiteration in 0..2 {
+            any |= guo_hall_pass(img, subiteration, pass, scratch);
+            pass += 1;
+        }
+        if !any {
+            break;
+        }
+    }
+    remove_staircases(img);
+}
+
+/// One parallel Guo–Hall subiteration; returns whether any pixel was deleted. Deletions are
+/// decided on the image as it was before the pass, so the originals of the row above and of
+/// the current row are kept aside while rows are rewritten in place.
+fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinning) -> bool {
+    let h = img.height() as usize;
+    let wpr = img.words_per_row();
+    let mask = img.last_word_mask();
+    s.above.clear();
+    s.above.resize(wpr, 0);
+    s.current.clear();
+    s.current.resize(wpr, 0);
+    let mut any = false;
+    for y in 0..h {
+        let near_change =
+            (y.saturating_sub(1)..(y + 2).min(h)).any(|r| s.last_change[r] + 2 >= pass);
+        s.current.copy_from_slice(img.row(y as u32));
+        if near_change {
+            let mut row_changed = false;
+            for i in 0..wpr {
+                let c = s.current[i];
+                if c == 0 {
+                    continue;
+                }
+                let (n, ne, nw) = if y > 0 {
+                    (
+                        s.above[i],
+                        east(&s.above, i, false, mask),
+                        west(&s.above, i, false),
+                    )
+                } else {
+                    (0, 0, 0)
+                };
+                let (so, se, sw) = if y + 1 < h {
+                    let below = img.row(y as u32 + 1);
+                    (below[i], east(below, i, false, mask), west(below, i, false))
+                } else {
+                    (0, 0, 0)
+                };
+                let e = east(&s.current, i, false, mask);
+                let w = west(&s.current, i, false);
+                let deleted = c & deletable([n, ne, e, se, so, sw, w, nw], subiteration);
+                if deleted != 0 {
+                    row_changed = true;
+                    img.row_mut(y as u32)[i] &= !deleted;
+                }
+            }
+            if row_changed {
+                s.last_change[y] = pass;
+                any = true;
+            }
+        }
+        // The original of this row is the row above of the next one.
+        std::mem::swap(&mut s.above, &mut s.current);
+    }
+    any
+}
+
+/// Guo–Hall A1's deletion rule for 64 pixels at once, given the neighbour planes
+/// (p2 = north, clockwise to p9 = north-west):
+/// C(P) = 1, 2 ≤ N(P) ≤ 3, and the subiteration's directional condition is 0.
+#[inline]
+fn deletable([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8], subiteration: u32) -> u64 {
+    // C(P): number of 8-connected components of foreground around P.
+    let t = [
+        !p2 & (p3 | p4),
+        !p4 & (p5 | p6),
+        !p6 & (p7 | p8),
+        !p8 & (p9 | p2),
+    ];
+    let one_component = exactly_one(t);
+    let n1 = [p9 | p2, p3 | p4, p5 | p6, p7 | p8];
+    let n2 = [p2 | p3, p4 | p5, p6 | p7, p8 | p9];
+    // min(N1, N2) in 2..=3.
+    let n_ok = at_least_two(n1)
+        & at_least_two(n2)
+        & !((n1[0] & n1[1] & n1[2] & n1[3]) & (n2[0] & n2[1] & n2[2] & n2[3]));
+    let directional = if subiteration == 0 {
+        (p6 | p7 | !p9) & p8
+    } else {
+        (p2 | p3 | !p5) & p4
+    };
+    one_component & n_ok & !directional
+}
+
+#[inline]
+fn exactly_one(t: [u64; 4]) -> u64 {
+    let any = t[0] | t[1] | t[2] | t[3];
+    any & !at_least_two(t)
+}
+
+#[inline]
+fn at_least_two(t: [u64; 4]) -> u64 {
+    (t[0] & (t[1] | t[2] | t[3])) | (t[1] & (t[2] | t[3])) | (t[2] & t[3])
+}
+
+/// Removes, in raster order, every pixel that has two perpendicular 4-neighbours and whose
+/// removal changes no connectivity (a "simple" pixel): what parallel thinning leaves at
+/// diagonal steps. Sequential, so that of two such pixels only one goes.
+fn remove_staircases(img: &mut BitImage) {
+    let (w, h) = img.dimensions();
+    let wpr = img.words_per_row();
+    for y in 0..h {
+        for i in 0..wpr {
+            let mut bits = img.row(y)[i];
+            while bits != 0 {
+                let b = bits.trailing_zeros();
+                bits &= bits - 1;
+                let x = i as u32 * 64 + b;
+                let nb = neighbourhood(img, x, y, w, h);
+                if STAIRCASE[nb as usize] {
+                    img.set(x, y, false);
+                }
+            }
+        }
+    }
+}
+
+/// The 8 neighbours of (x, y) as bits 0..8 = N, NE, E, SE, S, SW, W, NW.
+fn neighbourhood(img: &BitImage, x: u32, y: u32, w: u32, h: u32) -> u8 {
+    const OFFSETS: [(i32, i32); 8] = [
+        (0, -1),
+        (1, -1),
+        (1, 0),
+        (1, 1),
+        (0, 1),
+        (-1, 1),
+        (-1, 0),
+        (-1, -1),
+    ];
+    let mut nb = 0u8;
+    for (k, (dx, dy)) in OFFSETS.iter().enumerate() {
+        let (xx, yy) = (x as i32 + dx, y as i32 + dy);
+        if xx >= 0 && yy >= 0 && (xx as u32) < w && (yy as u32) < h && img.get(xx as u32, yy as u32)
+        {
+            nb |= 1 << k;
+        }
+    }
+    nb
+}
+
+/// For each neighbourhood (bits as in [`neighbourhood`]): the centre is a staircase pixel.
+static STAIRCASE: [bool; 256] = staircase_table();
+
+const fn staircase_table() -> [bool; 256] {
+    let mut table = [false; 256];
+    let mut nb = 0;
+    while nb < 256 {
+        let nb8 = nb as u8;
+        let (n, e, s, w) = (bit(nb8, 0), bit(nb8, 2), bit(nb8, 4), bit(nb8, 6));
+        // Two perpendicular 4-neighbours: one vertical and one horizontal.
+        let corner = (n || s) && (e || w);
+        table[nb] = corner && is_simple(nb as u8);
+        nb += 1;
+    }
+    table
+}
+
+/// Whether deleting the centre of this neighbourhood keeps the topology: its foreground
+/// neighbours form one 8-connected component, and its background 4-neighbours one
+/// 4-connected component (so no hole opens or closes).
+/// Neighbour `k` (mod 8, clockwise from north) of a neighbourhood.
+const fn bit(nb: u8, k: usize) -> bool {
+    (nb >> (k % 8)) & 1 == 1
+}
+
+const fn is_simple(nb: u8) -> bool {
+    // Hall's crossing number: the number of 8-connected foreground components in the ring,
+    // counted side by side (a 4-neighbour that is background followed by foreground). It is 0
+    // for an interior pixel, whose removal would open a hole.
+    let mut crossings = 0;
+    let mut side = 0;
+    while side < 4 {
+        if !bit(nb, 2 * side) && (bit(nb, 2 * side + 1) || bit(nb, 2 * side + 2)) {
+            crossings += 1;
+        }
+        side += 1;
+    }
+    crossings == 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::GrayImage;
+    use imageproc::gray_image;
+
+    fn components8(img: &BitImage) -> usize {
+        let (w, h) = img.dimensions();
+        let mut seen = vec![false; (w * h) as usize];
+        let mut count = 0;
+        for (x, y) in img.ones() {
+            if seen[(y * w + x) as usize] {
+                continue;
+            }
+            count += 1;
+            let mut stack = vec![(x, y)];
+            seen[(y * w + x) as usize] = true;
+            while let Some((cx, cy)) = stack.pop() {
+                for dy in -1i32..=1 {
+                    for dx in -1i32..=1 {
+                        let (nx, ny) = (cx as i32 + dx, cy as i32 + dy);
+                        if nx < 0 || ny < 0 || nx >= w as i32 || ny >= h as i32 {
+                            continue;
+                        }
+                        let (nx, ny) = (nx as u32, ny as u32);
+                        if img.get(nx, ny) && !seen[(ny * w + nx) as usize] {
+                            seen[(ny * w + nx) as usize] = true;
+                            stack.push((nx, ny));
+                        }
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    /// One pixel wide: no 2×2 block and no pixel with two perpendicular 4-neighbours that
+    /// could go without changing connectivity.
+    fn assert_one_pixel_wide(img: &BitImage) {
+        let (w, h) = img.dimensions();
+        for (x, y) in img.ones() {
+            if x + 1 < w && y + 1 < h {
+                assert!(
+                    !(img.get(x + 1, y) && img.get(x, y + 1) && img.get(x + 1, y + 1)),
+                    "2x2 block at ({x},{y})\n{img:?}"
+                );
+            }
+            assert!(
+                !STAIRCASE[neighbourhood(img, x, y, w, h) as usize],
+                "staircase at ({x},{y})\n{img:?}"
+            );
+        }
+    }
+
+    fn draw_thick_line(img: &mut BitImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), half: f64) {
+        let (w, h) = img.dimensions();
+        let (dx, dy) = (x1 - x0, y1 - y0);
+        let len2 = dx * dx + dy * dy;
+        for y in 0..h {
+            for x in 0..w {
+                let t = (((x as f64 - x0) * dx + (y as f64 - y0) * dy) / len2).clamp(0.0, 1.0);
+                let (px, py) = (x0 + t * dx - x as f64, y0 + t * dy - y as f64);
+                if px * px + py * py <= half * half {
+                    img.set(x, y, true);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn thick_lines_become_one_pixel_lines_with_their_length() {
+        let mut scratch = Thinning::new();
+        for (a, b) in [
+            ((5.0, 20.0), (90.0, 20.0)),
+            ((5.0, 5.0), (70.0, 60.0)),
+            ((10.0, 60.0), (80.0, 30.0)),
+        ] {
+            let mut img = BitImage::new(100, 70);
+            draw_thick_line(&mut img, a, b, 3.0);
+            let before = components8(&img);
+            thin_in_place(&mut img, &mut scratch);
+            assert_eq!(components8(&img), before);
+            assert_one_pixel_wide(&img);
+            // The centre line keeps most of the length (ends shorten by about the half width).
+            let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+            let chebyshev = (b.0 - a.0).abs().max((b.1 - a.1).abs());
+            let n = img.count_ones() as f64;
+            assert!(
+                n >= chebyshev - 8.0 && n <= len + 2.0,
+                "{n} pixels for {a:?}-{b:?}\n{img:?}"
+            );
+            // Every remaining pixel lies near the centre line.
+            for (x, y) in img.ones() {
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let d = ((x as f64 - a.0) * dy - (y as f64 - a.1) * dx).abs() / len;
+                assert!(d <= 1.0, "({x},{y}) is {d} px off the centre line");
+            }
+        }
+    }
+
+    #[test]
+    fn two_pixel_diagonals_and_small_squares_survive() {
+        let mut scratch = Thinning::new();
+        let mut img = BitImage::new(20, 20);
+        for i in 2..17 {
+            img.set(i, i, true);
+            img.set(i + 1, i, true);
+        }
+        thin_in_place(&mut img, &mut scratch);
+        assert_eq!(components8(&img), 1);
+        assert!(img.count_ones() >= 12, "{img:?}");
+        assert_one_pixel_wide(&img);
+
+        let mut square = BitImage::from_gray(
+            &gray_image!(0, 0, 0, 0; 0, 255, 255, 0; 0, 255, 255, 0; 0, 0, 0, 0),
+        );
+        thin_in_place(&mut square, &mut scratch);
+        assert_eq!(square.count_ones(), 1);
+    }
+
+    #[test]
+    fn a_ring_keeps_its_hole_and_a_junction_its_three_arms() {
+        let mut scratch = Thinning::new();
+        let gray = GrayImage::from_fn(60, 60, |x, y| {
+            let d = ((x as f64 - 30.0).powi(2) + (y as f64 - 30.0).powi(2)).sqrt();
+            image::Luma([if (14.0..=19.0).contains(&d) { 255 } else { 0 }])
+        });
+        let mut ring = BitImage::from_gray(&gray);
+        thin_in_place(&mut ring, &mut scratch);
+        assert_one_pixel_wide(&ring);
+        assert_eq!(components8(&ring), 1);
+        // The hole survives: the centre is still enclosed (background component count 2).
+        let mut inverse = BitImage::new(60, 60);
+        for y in 0..60 {
+            for x in 0..60 {
+                inverse.set(x, y, !ring.get(x, y));
+            }
+        }
+        // 4-connected background components: count with a flood fill from the centre.
+        let mut seen = vec![false; 3600];
+        let mut stack = vec![(30u32, 30u32)];
+        seen[30 * 60 + 30] = true;
+        let mut reached_border = false;
+        while let Some((x, y)) = stack.pop() {
+            if x == 0 || y == 0 || x == 59 || y == 59 {
+                reached_border = true;
+            }
+            for (dx, dy) in [(0i32, -1i32), (1, 0), (0, 1), (-1, 0)] {
+                let (nx, ny) = ((x as i32 + dx) as u32, (y as i32 + dy) as u32);
+                if nx < 60 && ny < 60 && inverse.get(nx, ny) && !seen[(ny * 60 + nx) as usize] {
+                    seen[(ny * 60 + nx) as usize] = true;
+                    stack.push((nx, ny));
+                }
+            }
+        }
+        assert!(!reached_border, "the ring opened\n{ring:?}");
+
+        // A Y junction: three thick arms from the centre.
+        let mut y = BitImage::new(80, 80);
+        for end in [(40.0, 5.0), (8.0, 70.0), (72.0, 70.0)] {
+            draw_thick_line(&mut y, (40.0, 45.0), end, 2.5);
+        }
+        thin_in_place(&mut y, &mut scratch);
+        assert_one_pixel_wide(&y);
+        assert_eq!(components8(&y), 1);
+        let (w, h) = y.dimensions();
+        let ends = y
+            .ones()
+            .filter(|&(x, yy)| neighbourhood(&y, x, yy, w, h).count_ones() == 1)
+            .count();
+        assert_eq!(ends, 3, "{y:?}");
+    }
+
+    #[test]
+    fn lines_across_word_boundaries_and_borders() {
+        let mut scratch = Thinning::new();
+        let mut img = BitImage::new(200, 9);
+        for y in 0..9 {
+            for x in 0..200 {
+                if (2..7).contains(&y) {
+                    img.set(x, y, true);
+                }
+            }
+        }
+        thin_in_place(&mut img, &mut scratch);
+        assert_one_pixel_wide(&img);
+        assert_eq!(components8(&img), 1);
+        // A horizontal bar thins to its middle row, over nearly its whole length.
+        assert!(img.count_ones() >= 190, "{}", img.count_ones());
+        assert!(img.ones().all(|(_, y)| y == 4), "{img:?}");
+    }
+
+    #[test]
+    fn simple_table_agrees_with_definitions() {
+        // An end pixel of a line is simple, a pixel in the middle of a straight line is not.
+        assert!(is_simple(0b0000_0001));
+        assert!(!is_simple(0b0001_0001));
+        // Interior pixel: not simple.
+        assert!(!is_simple(0xff));
+        // Staircase corner: N and E set.
+        assert!(STAIRCASE[0b0000_0101]);
+        // The centre of a cross and the middle of a straight line stay.
+        assert!(!STAIRCASE[0b0101_0101]);
+        assert!(!STAIRCASE[0b0001_0001]);
+    }
+}
