@@ -4,7 +4,8 @@
 grayscale -> static threshold -> three branches {skeleton; dilate 5x5 -> erode 3x3 ->
 skeleton; dilate 5x5 -> erode 3x3 twice -> skeleton} -> bitwise OR -> HoughLinesP, on one
 thread, with the same parameters as honeycombd's `[recipe.paper]` defaults (src/recipe.rs;
-tests/eval.rs checks that the values below still match them).
+tests/eval.rs checks that the values below still match them). Stage names are those of
+honeycombd's trace, so the comparison pairs stage with stage.
 
 For each frame it prints per-stage times (median and p95 over --runs runs, excluding reading
 the file) as one JSON object per line, and with --out DIR writes DIR/STEM.json in
@@ -24,73 +25,82 @@ import time
 import cv2
 import numpy as np
 
-# Mirrors `PaperParams::default()` in src/recipe.rs.
-THRESHOLD = 128
-# Walls are brighter than the cell interiors: pixels above THRESHOLD become foreground.
-WALLS_BRIGHT = True
-HOUGH_RHO_PX = 1.0
+# Mirrors `PaperParams::default()` in src/recipe.rs and `HoughParams::default()` in
+# src/vision/hough.rs.
+LEVEL = 127
+# "bright": walls brighter than LEVEL are foreground (THRESH_BINARY); else THRESH_BINARY_INV.
+POLARITY = "bright"
+HOUGH_RHO = 1.0
 HOUGH_THETA_DEG = 1.0
-HOUGH_VOTES = 30
-HOUGH_MIN_LENGTH_PX = 10.0
-HOUGH_MAX_GAP_PX = 3.0
-# The classic skeleton loop's structuring element.
-SKELETON_KERNEL = cv2.MORPH_CROSS
+HOUGH_THRESHOLD = 15
+HOUGH_MIN_LINE_LENGTH = 10
+HOUGH_MAX_LINE_GAP = 3
 
 
 def skeleton(binary):
     """The morphological skeleton exactly as published: open, subtract from the current image,
-    OR the difference into the skeleton, erode; until the image is empty."""
-    element = cv2.getStructuringElement(SKELETON_KERNEL, (3, 3))
+    OR the difference into the skeleton, erode; until the image is empty. Like honeycombd it
+    also stops when an erosion changes nothing (foreground on every border never empties
+    under OpenCV's border rule); every further difference would be empty."""
+    element = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
     skel = np.zeros_like(binary)
     img = binary.copy()
     while cv2.countNonZero(img) > 0:
         opened = cv2.morphologyEx(img, cv2.MORPH_OPEN, element)
         skel = cv2.bitwise_or(skel, cv2.subtract(img, opened))
-        img = cv2.erode(img, element)
+        eroded = cv2.erode(img, element)
+        if np.array_equal(eroded, img):
+            break
+        img = eroded
     return skel
 
 
-def detect(gray, timings):
-    """Runs the recipe on a grey frame; appends (stage, ms) to `timings`; returns segments."""
+def detect(gray, timings, images=None):
+    """Runs the recipe on a grey frame; appends (stage, ms) to `timings`, stages named as
+    honeycombd's trace names them; returns the segments. With `images`, a dict, also keeps
+    each stage's image under its stage name."""
     dilate_kernel = np.ones((5, 5), np.uint8)
     erode_kernel = np.ones((3, 3), np.uint8)
 
-    def timed(stage, func, *args):
+    def timed(stage, func):
         start = time.perf_counter()
-        out = func(*args)
+        out = func()
         timings.append((stage, (time.perf_counter() - start) * 1e3))
+        if images is not None and isinstance(out, np.ndarray) and out.dtype == np.uint8:
+            images[stage] = out
         return out
 
     total_start = time.perf_counter()
-    polarity = cv2.THRESH_BINARY if WALLS_BRIGHT else cv2.THRESH_BINARY_INV
-    binary = timed("threshold", lambda: cv2.threshold(gray, THRESHOLD, 255, polarity)[1])
-    skeleton_1 = timed("skeleton_1", skeleton, binary)
-    closed_1 = timed(
-        "morph_2", lambda: cv2.erode(cv2.dilate(binary, dilate_kernel), erode_kernel)
+    polarity = cv2.THRESH_BINARY if POLARITY == "bright" else cv2.THRESH_BINARY_INV
+    binary = timed("01_threshold", lambda: cv2.threshold(gray, LEVEL, 255, polarity)[1])
+    branch_1 = timed("02_b1_01_skeleton", lambda: skeleton(binary))
+    dilated_2 = timed("02_b2_01_dilate", lambda: cv2.dilate(binary, dilate_kernel))
+    eroded_2 = timed("02_b2_02_erode", lambda: cv2.erode(dilated_2, erode_kernel))
+    branch_2 = timed("02_b2_03_skeleton", lambda: skeleton(eroded_2))
+    dilated_3 = timed("02_b3_01_dilate", lambda: cv2.dilate(binary, dilate_kernel))
+    eroded_3 = timed(
+        "02_b3_02_erode", lambda: cv2.erode(dilated_3, erode_kernel, iterations=2)
     )
-    skeleton_2 = timed("skeleton_2", skeleton, closed_1)
-    closed_2 = timed(
-        "morph_3",
-        lambda: cv2.erode(cv2.dilate(binary, dilate_kernel), erode_kernel, iterations=2),
-    )
-    skeleton_3 = timed("skeleton_3", skeleton, closed_2)
+    branch_3 = timed("02_b3_03_skeleton", lambda: skeleton(eroded_3))
     union = timed(
-        "union",
-        lambda: cv2.bitwise_or(cv2.bitwise_or(skeleton_1, skeleton_2), skeleton_3),
+        "02_union",
+        lambda: cv2.bitwise_or(cv2.bitwise_or(branch_1, branch_2), branch_3),
     )
     lines = timed(
-        "hough",
+        "03_hough",
         lambda: cv2.HoughLinesP(
             union,
-            HOUGH_RHO_PX,
+            HOUGH_RHO,
             math.radians(HOUGH_THETA_DEG),
-            HOUGH_VOTES,
-            minLineLength=HOUGH_MIN_LENGTH_PX,
-            maxLineGap=HOUGH_MAX_GAP_PX,
+            HOUGH_THRESHOLD,
+            minLineLength=HOUGH_MIN_LINE_LENGTH,
+            maxLineGap=HOUGH_MAX_LINE_GAP,
         ),
     )
     timings.append(("total", (time.perf_counter() - total_start) * 1e3))
-    return [] if lines is None else [tuple(int(v) for v in l[0]) for l in lines]
+    if lines is None:
+        return []
+    return [tuple(int(v) for v in line) for line in lines.reshape(-1, 4)]
 
 
 def percentile(values, share):
@@ -105,6 +115,7 @@ def main():
     parser.add_argument("frames", nargs="+", help="PNG/JPEG/PGM frames")
     parser.add_argument("--runs", type=int, default=20, help="timed runs per frame")
     parser.add_argument("--out", help="directory for STEM.json detection files")
+    parser.add_argument("--stages", help="directory for STEM_STAGE.png stage images")
     args = parser.parse_args()
     if args.runs < 1:
         sys.exit("opencv_reference: --runs must be at least 1")
@@ -123,6 +134,12 @@ def main():
             for stage, ms in timings:
                 per_stage.setdefault(stage, []).append(ms)
         stem = os.path.splitext(os.path.basename(path))[0]
+        if args.stages:
+            os.makedirs(args.stages, exist_ok=True)
+            images = {}
+            detect(gray, [], images)
+            for stage, img in images.items():
+                cv2.imwrite(os.path.join(args.stages, f"{stem}_{stage}.png"), img)
         if args.out:
             detection = {
                 "width": int(gray.shape[1]),

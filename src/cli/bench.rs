@@ -1,13 +1,20 @@
 //! `honeycombd bench`: time per frame of each recipe stage and of whole recipes, on one
-//! thread, as median and p95 over many runs, and the process's peak RSS. Figures are printed,
-//! never asserted: run it from a release build.
+//! thread, as median and p95 over many runs; then frames/s, drops and capture-to-sink latency
+//! of the daemon's [`crate::pipeline`] replaying the largest frame at camera rate with 1 and N
+//! workers; and the process's peak RSS. Figures are printed, never asserted: run it from a
+//! release build.
 
 use crate::config::Config;
+use crate::frame::{PixelFormat, RawFrame};
+use crate::pipeline::{Pipeline, Stats};
 use crate::recipe::Trace;
+use crate::source::{Next, Source, SourceCounters};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -20,6 +27,16 @@ pub struct Args {
     /// Timed runs per frame and recipe (after two untimed warm-up runs).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..))]
     pub runs: u32,
+    /// Frames replayed through the pipeline per worker count (0 skips the pipeline).
+    #[arg(long, default_value_t = 600)]
+    pub pipeline_frames: u64,
+    /// Rate at which the replay offers frames, frames/s, like a camera.
+    #[arg(long, default_value_t = 60.0)]
+    pub pipeline_fps: f64,
+    /// Worker counts to replay with.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 2])]
+    pub workers: Vec<usize>,
+    /// Config file; its `recipe.name` (default `graph`) runs in the pipeline.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Print one JSON object per frame and recipe instead of a table.
@@ -162,6 +179,57 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
         }
     }
+    let largest = frames
+        .iter()
+        .max_by_key(|(_, g)| g.width() as u64 * g.height() as u64);
+    if let (Some((frame, gray)), true) = (largest, args.pipeline_frames > 0) {
+        if !(args.pipeline_fps > 0.0 && args.pipeline_fps.is_finite()) {
+            return Err(crate::input_error(format!(
+                "--pipeline-fps {}: must be a positive rate",
+                args.pipeline_fps
+            )));
+        }
+        for &workers in &args.workers {
+            let replay = replay(
+                &config,
+                gray,
+                workers,
+                args.pipeline_frames,
+                args.pipeline_fps,
+            )?;
+            let line = PipelineFigures {
+                frame: frame.clone(),
+                recipe: config.recipe.name.clone(),
+                offered_fps: args.pipeline_fps,
+                workers,
+                frames_in: replay.stats.frames_in,
+                frames_out: replay.stats.frames_out,
+                dropped: replay.stats.dropped,
+                fps_out: replay.stats.frames_out as f64 / replay.seconds,
+                capture_to_sink_p50_ms: replay.stats.capture_to_sink_ms.p50,
+                capture_to_sink_p99_ms: replay.stats.capture_to_sink_ms.p99,
+                peak_rss_kb: peak_rss_kb(),
+            };
+            if args.json {
+                println!("{}", serde_json::to_string(&line)?);
+            } else {
+                println!(
+                    "pipeline {} ({}) recipe {}, {} workers, offered {:.0} frames/s: {} in, {} out, {} dropped, {:.1} frames/s out, capture-to-sink p50 {:.1} ms p99 {:.1} ms",
+                    line.frame,
+                    format_args!("{}x{}", gray.width(), gray.height()),
+                    line.recipe,
+                    workers,
+                    line.offered_fps,
+                    line.frames_in,
+                    line.frames_out,
+                    line.dropped,
+                    line.fps_out,
+                    line.capture_to_sink_p50_ms,
+                    line.capture_to_sink_p99_ms
+                );
+            }
+        }
+    }
     match peak_rss_kb() {
         Some(kb) if !args.json => println!("peak RSS: {:.1} MB", kb as f64 / 1024.0),
         Some(kb) => println!("{{\"peak_rss_kb\":{kb}}}"),
@@ -194,4 +262,106 @@ fn table(t: &FrameTiming) -> String {
         out += &format!("  {:<24} {:>10.3} {:>10.3}\n", stage, s.median, s.p95);
     }
     out
+}
+
+/// One pipeline replay's figures.
+#[derive(Debug, Serialize)]
+pub struct PipelineFigures {
+    pub frame: String,
+    pub recipe: String,
+    pub offered_fps: f64,
+    pub workers: usize,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub dropped: u64,
+    /// Results delivered per second of the whole run.
+    pub fps_out: f64,
+    pub capture_to_sink_p50_ms: f64,
+    pub capture_to_sink_p99_ms: f64,
+    /// Peak RSS of the process after this replay.
+    pub peak_rss_kb: Option<u64>,
+}
+
+/// A replay's final statistics and its duration.
+pub struct Replay {
+    pub stats: Stats,
+    pub seconds: f64,
+}
+
+/// Runs the daemon's pipeline with `workers` workers and no sinks on `frames` copies of
+/// `gray`, offered as GREY frames at `fps` like a camera would.
+pub fn replay(
+    config: &Config,
+    gray: &image::GrayImage,
+    workers: usize,
+    frames: u64,
+    fps: f64,
+) -> anyhow::Result<Replay> {
+    let recipe = config.recipe.clone();
+    let mut pipeline_config = config.pipeline.clone();
+    pipeline_config.workers = workers;
+    // One interval for the whole run, so the final latency figures cover all of it.
+    pipeline_config.stats_interval_s = 0.0;
+    let pipeline = Pipeline {
+        config: pipeline_config,
+        make_detector: Box::new(move || crate::recipe::detector(&recipe, None)),
+        sinks: Vec::new(),
+        observer: Box::new(()),
+        hooks: Default::default(),
+    };
+    let source = PacedSource {
+        frame: RawFrame {
+            seq: 0,
+            timestamp_us: 0,
+            format: PixelFormat::Grey,
+            width: gray.width(),
+            height: gray.height(),
+            data: gray.as_raw().clone(),
+        },
+        left: frames,
+        period: Duration::from_secs_f64(1.0 / fps),
+        due: Instant::now(),
+        started: Instant::now(),
+    };
+    let started = Instant::now();
+    let stats = pipeline.run(Box::new(source), Arc::new(AtomicBool::new(false)))?;
+    Ok(Replay {
+        stats,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The same frame over and over at a fixed rate: a camera without the camera.
+struct PacedSource {
+    frame: RawFrame,
+    left: u64,
+    period: Duration,
+    due: Instant,
+    started: Instant,
+}
+
+impl Source for PacedSource {
+    fn next(&mut self) -> anyhow::Result<Next> {
+        if self.left == 0 {
+            return Ok(Next::End);
+        }
+        let now = Instant::now();
+        if self.due > now {
+            std::thread::sleep(self.due - now);
+        }
+        self.due += self.period;
+        self.left -= 1;
+        let mut frame = self.frame.clone();
+        self.frame.seq += 1;
+        frame.timestamp_us = self.started.elapsed().as_micros() as u64;
+        Ok(Next::Frame(frame))
+    }
+
+    fn state(&self) -> &'static str {
+        "replay"
+    }
+
+    fn counters(&self) -> SourceCounters {
+        SourceCounters::default()
+    }
 }
