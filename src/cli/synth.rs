@@ -1,6 +1,7 @@
 //! `honeycombd synth`: writes synthetic frames of a preset with their truth files
 //! (`STEM.png` and `STEM.truth.json`, `STEM = PRESET_SEED`) for seeds `seed..seed+count`.
 
+use crate::frame::{PixelFormat, RawFrame};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -18,7 +19,14 @@ pub struct Args {
     /// How many frames, with seeds `seed`, `seed + 1`, ...
     #[arg(long, default_value_t = 1)]
     pub count: u32,
+    /// Write a recording in this camera pixel format (GREY, YUYV, MJPEG) instead of PNG
+    /// files: the frames as a camera would deliver them at 30 frames/s, each with its truth.
+    #[arg(long, value_name = "FORMAT")]
+    pub recording: Option<String>,
 }
+
+/// Frame spacing of synthetic recordings: a 30 frames/s camera.
+const FRAME_INTERVAL_US: u64 = 33_333;
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     if !crate::synth::PRESETS.contains(&args.preset.as_str()) {
@@ -34,12 +42,44 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             args.out.display()
         ))
     })?;
+    let mut recording = match &args.recording {
+        None => None,
+        Some(name) => {
+            let format = PixelFormat::from_name(name)
+                .filter(|f| *f != PixelFormat::Rgb24)
+                .ok_or_else(|| {
+                    crate::input_error(format!(
+                        "--recording {name}: not a camera format (GREY, YUYV, MJPEG)"
+                    ))
+                })?;
+            Some((format, crate::recording::Writer::create(&args.out)?))
+        }
+    };
     for k in 0..u64::from(args.count) {
         let seed = args
             .seed
             .checked_add(k)
             .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
         let (image, truth) = crate::synth::render(&args.preset, seed)?;
+        if let Some((format, writer)) = recording.as_mut() {
+            let frame = RawFrame {
+                seq: k,
+                timestamp_us: k * FRAME_INTERVAL_US,
+                format: *format,
+                width: image.width(),
+                height: image.height(),
+                data: crate::frame::encode(&image, *format),
+            };
+            writer.write(&frame, Some(&truth))?;
+            println!(
+                "{}: frame {k} ({} seed {seed}): {} nodes, {} bytes",
+                args.out.display(),
+                args.preset,
+                truth.nodes.len(),
+                frame.data.len()
+            );
+            continue;
+        }
         let stem = format!("{}_{seed}", args.preset);
         let png = args.out.join(format!("{stem}.png"));
         image
@@ -55,6 +95,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             truth.edges.len(),
             truth.cell_size_px
         );
+    }
+    if let Some((_, writer)) = recording {
+        writer.finish()?;
     }
     Ok(())
 }
