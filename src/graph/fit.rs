@@ -96,6 +96,10 @@ pub fn fit_walls(
     let step = 0.5f32;
     let half_steps = (p.half_width / step).ceil() as i32;
     for wall in &topo.walls {
+        if !wall.alive {
+            lines.push(WallLine::default());
+            continue;
+        }
         let a = topo.nodes[wall.a as usize];
         let b = topo.nodes[wall.b as usize];
         let pts = &topo.points[wall.start as usize..(wall.start + wall.len) as usize];
@@ -264,7 +268,7 @@ pub fn place_nodes(topo: &Topology, lines: &[WallLine], keep: &[bool], out: &mut
     // Normal equations per node: [a11 a12 a22 b1 b2].
     let mut acc = vec![[0f64; 5]; n];
     for (i, wall) in topo.walls.iter().enumerate() {
-        if !keep[i] {
+        if !keep[i] || !wall.alive {
             continue;
         }
         let l = &lines[i];

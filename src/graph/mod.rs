@@ -45,6 +45,9 @@ pub struct GraphParams {
     /// A chain bends into a new wall where it leaves its chord by more than this many wall
     /// thicknesses.
     pub corner_tol: f64,
+    /// Free wall ends facing another node across a gap of at most this many thicknesses are
+    /// joined to it (walls broken near a junction or in glare).
+    pub gap_len: f64,
     /// Fitted walls whose ridge points scatter more than this many pixels (RMS) from their
     /// line are rejected.
     pub max_residual_px: f64,
@@ -61,6 +64,7 @@ impl Default for GraphParams {
             spur_len: 2.5,
             merge_len: 1.5,
             corner_tol: 0.6,
+            gap_len: 3.0,
             max_residual_px: 1.0,
         }
     }
@@ -76,6 +80,7 @@ impl GraphParams {
         check_range("spur_len", self.spur_len, 0.0, 50.0)?;
         check_range("merge_len", self.merge_len, 0.0, 50.0)?;
         check_range("corner_tol", self.corner_tol, 0.05, 20.0)?;
+        check_range("gap_len", self.gap_len, 0.0, 50.0)?;
         check_range("max_residual_px", self.max_residual_px, 0.05, 20.0)?;
         Ok(())
     }
@@ -186,7 +191,7 @@ impl Detect for GraphDetector {
             spur_len: p.spur_len as f32 * thickness + 2.0,
             merge_len: p.merge_len as f32 * thickness + 1.0,
             corner_tol: (p.corner_tol as f32 * thickness).max(1.5),
-            gap_len: 0.0,
+            gap_len: p.gap_len as f32 * thickness + 2.0,
         };
         self.topo.build(&self.binary, w, h, &simplify);
         trace.time("graph", started);
@@ -210,7 +215,8 @@ impl Detect for GraphDetector {
         self.keep.extend(
             self.lines
                 .iter()
-                .map(|l| l.support >= 0.5 && l.residual <= max_residual),
+                .zip(&self.topo.walls)
+                .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
         );
         fit::place_nodes(&self.topo, &self.lines, &self.keep, &mut self.positions);
         trace.time("fit", started);

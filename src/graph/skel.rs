@@ -22,6 +22,8 @@ pub struct SkelWall {
     pub b: u32,
     pub start: u32,
     pub len: u32,
+    /// False once the wall was joined into a longer one or lost its ends.
+    pub alive: bool,
 }
 
 /// How the skeleton is simplified, in pixels.
@@ -482,10 +484,205 @@ impl Topology {
                 b: node,
                 start: (base + i0 + 1) as u32,
                 len: (i1 - i0).saturating_sub(1) as u32,
+                alive: true,
             });
             prev_node = node;
         }
     }
 
-    fn bridge_gaps(&mut self, _s: &Simplify, _width: usize, _height: usize) {}
+    /// Joins every free end that faces another node across a short gap to that node (walls
+    /// that the binarisation broke near a junction or in glare), then joins the two walls of
+    /// every node of degree two that are nearly collinear into one wall.
+    fn bridge_gaps(&mut self, s: &Simplify, width: usize, height: usize) {
+        let n = self.nodes.len();
+        self.wall_degrees();
+        if s.gap_len > 0.0 {
+            // Grid of nodes with cells of the gap length.
+            let cell = s.gap_len.max(1.0);
+            let gw = (width as f32 / cell) as usize + 1;
+            let gh = (height as f32 / cell) as usize + 1;
+            let mut head = vec![NONE; gw * gh];
+            let mut next = vec![NONE; n];
+            let cell_of = |x: f32, y: f32| {
+                let cx = ((x / cell) as usize).min(gw - 1);
+                let cy = ((y / cell) as usize).min(gh - 1);
+                (cx, cy)
+            };
+            for i in 0..n {
+                if self.degree[i] == 0 {
+                    continue;
+                }
+                let (cx, cy) = cell_of(self.nodes[i].x, self.nodes[i].y);
+                next[i] = head[cy * gw + cx];
+                head[cy * gw + cx] = i as u32;
+            }
+            let cos_max = 40f32.to_radians().cos();
+            for wi in 0..self.walls.len() {
+                for end_is_a in [true, false] {
+                    let w = self.walls[wi];
+                    if !w.alive {
+                        continue;
+                    }
+                    let (e, other) = if end_is_a { (w.a, w.b) } else { (w.b, w.a) };
+                    if self.degree[e as usize] != 1 {
+                        continue;
+                    }
+                    let (pe, po) = (self.nodes[e as usize], self.nodes[other as usize]);
+                    let (ux, uy) = (pe.x - po.x, pe.y - po.y);
+                    let ul = (ux * ux + uy * uy).sqrt();
+                    if ul < 1e-3 {
+                        continue;
+                    }
+                    let (ux, uy) = (ux / ul, uy / ul);
+                    let (cx, cy) = cell_of(pe.x, pe.y);
+                    let mut best = (f32::MAX, NONE);
+                    for gy in cy.saturating_sub(1)..(cy + 2).min(gh) {
+                        for gx in cx.saturating_sub(1)..(cx + 2).min(gw) {
+                            let mut m = head[gy * gw + gx];
+                            while m != NONE {
+                                let cand = m;
+                                m = next[m as usize];
+                                if cand == e || cand == other || self.degree[cand as usize] == 0 {
+                                    continue;
+                                }
+                                let pm = self.nodes[cand as usize];
+                                let (dx, dy) = (pm.x - pe.x, pm.y - pe.y);
+                                let dist = (dx * dx + dy * dy).sqrt();
+                                if dist > s.gap_len {
+                                    continue;
+                                }
+                                let cos = if dist < 1.5 {
+                                    1.0
+                                } else {
+                                    (dx * ux + dy * uy) / dist
+                                };
+                                if cos < cos_max {
+                                    continue;
+                                }
+                                let cost = dist * (2.0 - cos);
+                                if cost < best.0 {
+                                    best = (cost, cand);
+                                }
+                            }
+                        }
+                    }
+                    if best.1 != NONE {
+                        let m = best.1;
+                        if end_is_a {
+                            self.walls[wi].a = m;
+                        } else {
+                            self.walls[wi].b = m;
+                        }
+                        self.degree[e as usize] = 0;
+                        self.degree[m as usize] += 1;
+                    }
+                }
+            }
+        }
+        self.join_collinear(s);
+    }
+
+    fn wall_degrees(&mut self) {
+        self.degree.clear();
+        self.degree.resize(self.nodes.len(), 0);
+        for w in self.walls.iter().filter(|w| w.alive) {
+            self.degree[w.a as usize] += 1;
+            self.degree[w.b as usize] += 1;
+        }
+    }
+
+    /// Joins the two walls at nodes of degree two when they are nearly collinear (a wall broken
+    /// by a gap, or split at a false corner): such a node is not a node.
+    fn join_collinear(&mut self, s: &Simplify) {
+        let _ = s;
+        let n = self.nodes.len();
+        for w in self.walls.iter_mut() {
+            if w.alive && w.a == w.b {
+                w.alive = false;
+            }
+        }
+        self.wall_degrees();
+        // Per node, the (at most two) walls of degree-two nodes.
+        let mut pair = vec![[NONE; 2]; n];
+        for (i, w) in self.walls.iter().enumerate() {
+            if !w.alive {
+                continue;
+            }
+            for v in [w.a, w.b] {
+                if self.degree[v as usize] == 2 {
+                    let slot = &mut pair[v as usize];
+                    if slot[0] == NONE {
+                        slot[0] = i as u32;
+                    } else {
+                        slot[1] = i as u32;
+                    }
+                }
+            }
+        }
+        let cos_min = 20f32.to_radians().cos();
+        for v in 0..n as u32 {
+            let [w1, w2] = pair[v as usize];
+            if w1 == NONE || w2 == NONE || w1 == w2 {
+                continue;
+            }
+            let (a, b) = (self.walls[w1 as usize], self.walls[w2 as usize]);
+            // Far ends, seen from v.
+            let fa = if a.a == v { a.b } else { a.a };
+            let fb = if b.a == v { b.b } else { b.a };
+            if fa == fb || fa == v || fb == v {
+                continue;
+            }
+            let (pv, pa, pb) = (
+                self.nodes[v as usize],
+                self.nodes[fa as usize],
+                self.nodes[fb as usize],
+            );
+            let (ax, ay) = (pv.x - pa.x, pv.y - pa.y);
+            let (bx, by) = (pb.x - pv.x, pb.y - pv.y);
+            let cos = (ax * bx + ay * by)
+                / ((ax * ax + ay * ay).sqrt() * (bx * bx + by * by).sqrt()).max(1e-6);
+            if cos < cos_min {
+                continue;
+            }
+            // New wall fa → fb: a's points toward v, v itself, b's points away from v.
+            let start = self.points.len();
+            let a_pts = a.start as usize..(a.start + a.len) as usize;
+            if a.b == v {
+                self.points.extend_from_within(a_pts);
+            } else {
+                for k in a_pts.rev() {
+                    self.points.push(self.points[k]);
+                }
+            }
+            self.points.push([pv.x, pv.y]);
+            let b_pts = b.start as usize..(b.start + b.len) as usize;
+            if b.a == v {
+                self.points.extend_from_within(b_pts);
+            } else {
+                for k in b_pts.rev() {
+                    self.points.push(self.points[k]);
+                }
+            }
+            let joined = self.walls.len() as u32;
+            self.walls.push(SkelWall {
+                a: fa,
+                b: fb,
+                start: start as u32,
+                len: (self.points.len() - start) as u32,
+                alive: true,
+            });
+            self.walls[w1 as usize].alive = false;
+            self.walls[w2 as usize].alive = false;
+            // The far ends now hold the joined wall where they held the old ones.
+            for (far, old) in [(fa, w1), (fb, w2)] {
+                for slot in pair[far as usize].iter_mut() {
+                    if *slot == old {
+                        *slot = joined;
+                    }
+                }
+            }
+            pair[v as usize] = [NONE; 2];
+        }
+        self.wall_degrees();
+    }
 }
