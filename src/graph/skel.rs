@@ -508,12 +508,12 @@ impl Topology {
                 let cy = ((y / cell) as usize).min(gh - 1);
                 (cx, cy)
             };
-            for i in 0..n {
+            for (i, slot) in next.iter_mut().enumerate() {
                 if self.degree[i] == 0 {
                     continue;
                 }
                 let (cx, cy) = cell_of(self.nodes[i].x, self.nodes[i].y);
-                next[i] = head[cy * gw + cx];
+                *slot = head[cy * gw + cx];
                 head[cy * gw + cx] = i as u32;
             }
             let cos_max = 40f32.to_radians().cos();
