@@ -5,7 +5,7 @@ use honeycombd::calibration::CalibrationConfig;
 use honeycombd::detection::{Detection, Node};
 use honeycombd::link::sim::{self, CompleteResult, Controller, Event, SimOptions, SimStats};
 use honeycombd::link::{pty_pair, LinkState, LinkStats, PtyPair, SerialConfig, SerialSink};
-use honeycombd::protocol::{Message, Mode};
+use honeycombd::protocol::{CameraState, Message, Mode};
 use serialport::SerialPort;
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,6 +55,8 @@ fn detection(n: u32, salt: u32) -> Detection {
 struct SimThread {
     stop: Arc<AtomicBool>,
     results: Arc<Mutex<Vec<CompleteResult>>>,
+    /// Every intact frame's message, in order.
+    messages: Arc<Mutex<Vec<Message>>>,
     thread: Option<JoinHandle<SimStats>>,
 }
 
@@ -62,13 +64,15 @@ impl SimThread {
     fn start(mut port: Box<dyn SerialPort>, options: SimOptions) -> SimThread {
         let stop = Arc::new(AtomicBool::new(false));
         let results = Arc::new(Mutex::new(Vec::new()));
+        let messages = Arc::new(Mutex::new(Vec::new()));
         let thread = {
             let (stop, results) = (Arc::clone(&stop), Arc::clone(&results));
+            let messages = Arc::clone(&messages);
             std::thread::spawn(move || {
-                sim::run_controller(port.as_mut(), &options, &stop, |event| {
-                    if let Event::Result(r) = event {
-                        results.lock().unwrap().push(r.clone());
-                    }
+                sim::run_controller(port.as_mut(), &options, &stop, |event| match event {
+                    Event::Result(r) => results.lock().unwrap().push(r.clone()),
+                    Event::Frame(f) => messages.lock().unwrap().push(f.message.clone()),
+                    _ => {}
                 })
                 .expect("controller port works")
             })
@@ -76,6 +80,7 @@ impl SimThread {
         SimThread {
             stop,
             results,
+            messages,
             thread: Some(thread),
         }
     }
@@ -445,6 +450,39 @@ fn on_request_mode_sends_only_when_asked_and_ping_is_answered() {
     assert!(pong, "no PONG");
     assert_eq!(controller.stats.seq_gaps, 0, "{:?}", controller.stats);
     sink.shutdown();
+}
+
+#[test]
+fn status_heartbeat_and_error_reach_the_controller() {
+    let pty = pty_pair().unwrap();
+    let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
+    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &calibration()).unwrap();
+    sink.update_status(30.0, 29.5, 3, CameraState::Lost);
+    sink.report_error(1, "camera lost");
+    let seen = |want: &dyn Fn(&Message) -> bool| {
+        wait_until(Duration::from_secs(5), || {
+            sim.messages.lock().unwrap().iter().any(want)
+        })
+    };
+    assert!(seen(&|m| matches!(
+        m,
+        Message::Hello {
+            protocol: 1,
+            unit_um: 10,
+            ..
+        }
+    )));
+    assert!(seen(&|m| *m
+        == Message::Error {
+            code: 1,
+            text: "camera lost".into()
+        }));
+    assert!(seen(&|m| matches!(m, Message::Status(s)
+        if s.fps_in_centi == 3000 && s.fps_out_centi == 2950 && s.drops == 3
+            && s.camera == CameraState::Lost && s.mode == Mode::Streaming)));
+    sink.shutdown();
+    sim.stop();
+    drop(pty.hold);
 }
 
 #[test]
