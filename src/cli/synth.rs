@@ -60,7 +60,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .seed
             .checked_add(k)
             .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
+        let started = std::time::Instant::now();
         let (image, truth) = crate::synth::render(&args.preset, seed)?;
+        let render_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some((format, writer)) = recording.as_mut() {
             let frame = RawFrame {
                 seq: k,
@@ -89,7 +91,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         std::fs::write(&json, serde_json::to_string(&truth)?)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", json.display()))?;
         println!(
-            "{}: {} nodes, {} walls, cell {:.1} px",
+            "{}: {} nodes, {} walls, cell {:.1} px, rendered in {render_ms:.0} ms",
             png.display(),
             truth.nodes.len(),
             truth.edges.len(),

@@ -112,6 +112,11 @@ struct Params {
     jpeg_quality: Option<u8>,
     missing_walls: usize,
     crushed: bool,
+    /// Brightness variation along the top edges (uneven foil edges), relative.
+    top_texture: f64,
+    /// Linear motion blur length (0: none) and direction.
+    motion_px: f64,
+    motion_deg: f64,
 }
 
 /// Ribbon direction near the image axes (as blocks are usually laid on the table) or any.
@@ -169,6 +174,9 @@ impl Params {
             jpeg_quality: r.chance(0.5).then(|| r.range(85.0, 93.0) as u8),
             missing_walls: 0,
             crushed: false,
+            top_texture: r.range(0.02, 0.08),
+            motion_px: 0.0,
+            motion_deg: r.range(0.0, 180.0),
         }
     }
 
@@ -190,6 +198,12 @@ impl Params {
         p.psf_sigma = r.range(0.9, 1.1);
         p.noise_sigma = r.range(6.0, 9.0);
         p.jpeg_quality = Some(r.range(60.0, 80.0) as u8);
+        // Now and then the table or the camera moves during the exposure.
+        p.motion_px = if r.chance(0.4) {
+            r.range(1.0, 2.5)
+        } else {
+            0.0
+        };
     }
 
     fn for_preset(preset: &str, seed: u64) -> anyhow::Result<Params> {
@@ -338,6 +352,14 @@ struct Geometry {
     top: Vec<[f64; 2]>,
     bottom: Vec<[f64; 2]>,
     warp: Warp,
+    camera: Camera,
+}
+
+impl Geometry {
+    fn camera_at(&self, q: [f64; 2]) -> [f64; 2] {
+        let m = self.camera.project(q);
+        [(m[0] * 1e4).round() / 1e4, (m[1] * 1e4).round() / 1e4]
+    }
 }
 
 fn build_geometry(p: &Params, cam: &Camera, rng: &mut Rng) -> Geometry {
@@ -441,6 +463,7 @@ fn build_geometry(p: &Params, cam: &Camera, rng: &mut Rng) -> Geometry {
         top,
         bottom,
         warp,
+        camera: cam.clone(),
     }
 }
 
@@ -530,6 +553,7 @@ fn draw(p: &Params, cam: &Camera, g: &Geometry, rng: &mut Rng) -> Vec<f32> {
         layer.composite_onto(&mut canvas);
     }
 
+    let texture = raster::value_noise(w, h, (p.cell_px / 4.0).max(3.0), rng);
     // Top edges: pieces between projected points of the straight plane wall, short enough
     // that the distortion's curvature within a piece is far below a hundredth of a pixel.
     let light = p.light_az_deg.to_radians();
@@ -560,6 +584,7 @@ fn draw(p: &Params, cam: &Camera, g: &Geometry, rng: &mut Rng) -> Vec<f32> {
             prev = next;
         }
     }
+    layer.modulate(&texture, p.top_texture as f32);
     layer.composite_onto(&mut canvas);
     canvas
 }
@@ -599,6 +624,7 @@ fn light_and_sensor(p: &Params, canvas: &mut [f32], rng: &mut Rng) {
             canvas[i] = v as f32;
         }
     }
+    raster::motion_blur(canvas, w, h, p.motion_px, p.motion_deg.to_radians());
     raster::gaussian_blur(canvas, w, h, p.psf_sigma);
     raster::sensor_noise(canvas, p.noise_sigma, p.shot, rng);
 }
@@ -703,6 +729,10 @@ fn make_truth(preset: &str, seed: u64, p: &Params, g: &Geometry) -> anyhow::Resu
         .collect();
     params["missing_wall_midpoints_px"] = serde_json::to_value(missing)?;
     params["crush"] = serde_json::to_value(&g.warp.crush)?;
+    if let Some(c) = &g.warp.crush {
+        params["crush_centre_px"] = serde_json::to_value(g.camera_at(c.centre))?;
+    }
+    params["camera"] = serde_json::to_value(&g.camera)?;
     params["cells_in_image"] = serde_json::to_value(
         g.lattice
             .cells

@@ -139,6 +139,15 @@ impl Layer {
         }
     }
 
+    /// Multiplies the values by `1 + amount * field` (texture within the shapes).
+    pub(crate) fn modulate(&mut self, field: &[f32], amount: f32) {
+        for ((v, c), f) in self.val.iter_mut().zip(&self.cov).zip(field) {
+            if *c > 0.0 {
+                *v *= 1.0 + amount * f;
+            }
+        }
+    }
+
     /// Blends the layer onto `canvas` and clears it for the next use.
     pub(crate) fn composite_onto(&mut self, canvas: &mut [f32]) {
         for ((p, c), v) in canvas.iter_mut().zip(&mut self.cov).zip(&mut self.val) {
@@ -232,6 +241,44 @@ pub(crate) fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma
     }
 }
 
+/// Linear motion blur over `length` pixels in direction `angle`: the mean of samples spaced
+/// at most half a pixel along the path, bilinearly interpolated, edges clamped. Symmetric
+/// about each pixel, so it widens walls without moving their centre lines.
+pub(crate) fn motion_blur(data: &mut [f32], width: usize, height: usize, length: f64, angle: f64) {
+    if length < 0.5 {
+        return;
+    }
+    let taps = (2.0 * length).ceil() as usize + 1;
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let offsets: Vec<(f64, f64)> = (0..taps)
+        .map(|i| {
+            let t = length * (i as f64 / (taps - 1) as f64 - 0.5);
+            (t * dx, t * dy)
+        })
+        .collect();
+    let source = data.to_vec();
+    let at = |x: isize, y: isize| {
+        let x = x.clamp(0, width as isize - 1) as usize;
+        let y = y.clamp(0, height as isize - 1) as usize;
+        source[y * width + x]
+    };
+    for y in 0..height {
+        for x in 0..width {
+            let mut sum = 0.0f32;
+            for &(ox, oy) in &offsets {
+                let (sx, sy) = (x as f64 + ox, y as f64 + oy);
+                let (fx, fy) = (sx.floor(), sy.floor());
+                let (wx, wy) = ((sx - fx) as f32, (sy - fy) as f32);
+                let (ix, iy) = (fx as isize, fy as isize);
+                let top = at(ix, iy) + (at(ix + 1, iy) - at(ix, iy)) * wx;
+                let bottom = at(ix, iy + 1) + (at(ix + 1, iy + 1) - at(ix, iy + 1)) * wx;
+                sum += top + (bottom - top) * wy;
+            }
+            data[y * width + x] = sum / taps as f32;
+        }
+    }
+}
+
 /// Read noise of `read_sigma` grey levels plus shot noise whose variance grows with the
 /// signal (`shot` grey levels of variance per grey level).
 pub(crate) fn sensor_noise(data: &mut [f32], read_sigma: f64, shot: f64, rng: &mut Rng) {
@@ -269,6 +316,18 @@ mod tests {
             assert!(m0 > 30.0);
             assert!((m1 / m0).abs() < 0.002, "angle {angle}: offset {}", m1 / m0);
         }
+    }
+
+    #[test]
+    fn motion_blur_smears_along_its_direction_only() {
+        let mut d = vec![0.0f32; 21 * 21];
+        d[10 * 21 + 10] = 1.0;
+        motion_blur(&mut d, 21, 21, 4.0, 0.0);
+        let sum: f32 = d.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-4);
+        assert!(d[10 * 21 + 12] > 0.1 && d[10 * 21 + 8] > 0.1);
+        assert_eq!(d[12 * 21 + 10], 0.0);
+        assert!((d[10 * 21 + 12] - d[10 * 21 + 8]).abs() < 1e-6);
     }
 
     #[test]
