@@ -36,7 +36,8 @@ pub struct CameraConfig {
     pub fps: u32,
     /// mmap buffers: enough that the driver always has one to fill while we hold one.
     pub buffers: u32,
-    /// How long to wait for a frame before the camera counts as stalled and is re-opened.
+    /// How long one poll waits for a frame. No frame for this long (or for three frame
+    /// intervals, if longer) counts as a stall and the camera is re-opened.
     pub dequeue_timeout_ms: u64,
     /// First wait before re-opening a lost camera; doubles per failed attempt.
     pub reopen_min_ms: u64,
@@ -509,6 +510,8 @@ struct Stream {
     unqueued: Vec<(u64, u32)>,
     /// The first frame after STREAMON is often garbage (half-exposed, stale DMA): dropped.
     first_frame_pending: bool,
+    /// When the driver last had a buffer ready (or the stream started), to tell a stall.
+    last_buffer_at: Instant,
 }
 
 struct Mapped {
@@ -625,11 +628,16 @@ impl Source for Camera {
         };
         stream.requeue_held();
         let mut bad = Vec::new();
-        let timeout = self.config.dequeue_timeout_ms;
-        match stream.wait(timeout) {
-            Ok(true) => {}
+        match stream.wait(self.config.dequeue_timeout_ms) {
+            Ok(true) => stream.last_buffer_at = Instant::now(),
             Ok(false) => {
-                self.lose(&format!("no frame for {timeout} ms"));
+                // A slow rate is not a stall: wait at least three frame intervals.
+                let stall = Duration::from_millis(self.config.dequeue_timeout_ms)
+                    .max(Duration::from_millis(3000 / self.config.fps as u64));
+                let quiet = stream.last_buffer_at.elapsed();
+                if quiet >= stall {
+                    self.lose(&format!("no frame for {} ms", quiet.as_millis()));
+                }
                 return Ok(Next::Idle);
             }
             Err(e) => {
@@ -828,6 +836,7 @@ impl Stream {
             stride,
             unqueued: Vec::new(),
             first_frame_pending: true,
+            last_buffer_at: Instant::now(),
         };
         stream
             .start(config.buffers)

@@ -127,3 +127,37 @@ fn a_format_the_device_lacks_is_an_error_listing_what_it_offers() {
         assert!(err.contains(fourcc.as_str()), "{err}");
     }
 }
+
+#[test]
+fn record_stores_frames_that_replay_decodes() {
+    let Some((device, format, width, height, _)) = capture_device() else {
+        println!("skipped: no V4L2 capture device (/dev/video*) on this machine");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("camera.toml");
+    std::fs::write(
+        &config,
+        format!("[camera]\nformat = \"{format}\"\nwidth = {width}\nheight = {height}\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("rec");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args(["record", "--frames", "5", "--device"])
+        .arg(&device)
+        .arg("--out")
+        .arg(&out)
+        .arg("--config")
+        .arg(&config)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut replay = honeycombd::recording::Replay::open(&out, Default::default()).unwrap();
+    let mut frames = 0;
+    while let Next::Frame(frame) = replay.next().unwrap() {
+        assert_eq!(frame.format, format);
+        assert_eq!(frame.to_gray().unwrap().dimensions(), (width, height));
+        frames += 1;
+    }
+    assert_eq!(frames, 5);
+}

@@ -358,3 +358,29 @@ fn image_directories_and_single_images_replay_as_grey_frames() {
     let err = error_of(&dir.path().join("nothing_here"));
     assert!(err.contains("no such file"), "{err}");
 }
+
+#[test]
+fn record_from_a_missing_device_is_one_clear_line_with_exit_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args([
+            "record",
+            "--device",
+            "/dev/video-missing",
+            "--frames",
+            "3",
+            "--out",
+        ])
+        .arg(dir.path().join("rec"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("/dev/video-missing: cannot open"),
+        "{stderr}"
+    );
+    // Nothing is created for a recording that could not start.
+    assert!(!dir.path().join("rec").exists());
+}

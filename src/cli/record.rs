@@ -30,7 +30,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.frames == 0 {
         return Err(crate::input_error("--frames: must be at least 1"));
     }
-    let mut config = crate::config::Config::load_or_default(args.config.as_ref())?.camera;
+    let all = crate::config::Config::load_or_default(args.config.as_ref())?;
+    crate::logging::init(&all.logging);
+    let mut config = all.camera;
     config.device = args.device.clone();
     let mut camera = Camera::open(&config)?;
     let mut writer = Writer::create(&args.out)?;
