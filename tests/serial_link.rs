@@ -508,3 +508,38 @@ fn shutdown_waits_for_the_last_ack() {
     sim.stop();
     drop(pty.hold);
 }
+
+#[test]
+fn streaming_rate_limit_holds_and_the_rest_is_superseded() {
+    let pty = pty_pair().unwrap();
+    let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
+    let sink = SerialSink::start(
+        &SerialConfig {
+            max_rate_hz: 20.0,
+            ..config(pty.path.to_str().unwrap())
+        },
+        &calibration(),
+    )
+    .unwrap();
+    let d = detection(40, 2);
+    let start = Instant::now();
+    let mut offered = 0;
+    while start.elapsed() < Duration::from_millis(500) {
+        sink.offer(offered, offered, &d);
+        offered += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let stats = sink.shutdown();
+    sim.stop();
+    // Starts are at least 50 ms apart; shutdown may flush one more.
+    let most = (elapsed * 20.0).floor() as u64 + 2;
+    assert!(
+        stats.sent <= most,
+        "{} results in {elapsed} s: {stats:?}",
+        stats.sent
+    );
+    assert!(stats.sent >= 3, "{stats:?}");
+    assert_eq!(stats.sent + stats.superseded, offered, "{stats:?}");
+    drop(pty.hold);
+}
