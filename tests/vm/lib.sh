@@ -100,6 +100,13 @@ cpu_ticks() {
   awk '{ print $14 + $15 }' "/proc/$1/stat"
 }
 
+# thread_ticks PID: "name:ticks" of each thread of the process, to tell which one is busy.
+thread_ticks() {
+  for _task in /proc/"$1"/task/*; do
+    printf '%s:%s ' "$(cat "$_task/comm")" "$(awk '{ print $14 + $15 }' "$_task/stat")"
+  done
+}
+
 # lines FILE: number of complete lines in FILE (0 when it does not exist).
 lines() {
   if [ -e "$1" ]; then wc -l <"$1" | tr -d ' '; else echo 0; fi
@@ -109,6 +116,12 @@ lines() {
 log_tail() {
   tail -n 3 "$T/$1.out" 2>/dev/null | tr '\n' ' ' | cut -c1-300
 }
+
+# The recipe of the scenarios that test the camera path, not detection: a threshold no pixel
+# of vivid's test pattern passes, then Hough on the empty image. Under TCG the default recipe
+# costs ten to thirty times its native time per frame, which would make frame rates and the
+# 2 s SIGTERM limit measure the emulator. `live` sets RECIPE=default to run the real one.
+RECIPE=camera_only
 
 # camera_config FILE DEVICE FORMAT WIDTH HEIGHT FPS [EXTRA...]: writes a daemon config that
 # captures from DEVICE, writes JSON lines to $T/FILE.jsonl and logs statistics every second;
@@ -131,6 +144,13 @@ camera_config() {
     echo
     echo "[pipeline]"
     echo "stats_interval_s = 1.0"
+    if [ "$RECIPE" = camera_only ]; then
+      echo
+      echo "[recipe]"
+      echo "name = \"camera_only\""
+      echo "[recipe.custom.camera_only]"
+      echo 'stages = [{ op = "threshold", level = 255, polarity = "bright" }, { op = "hough" }]'
+    fi
   } >"$T/$_file.toml"
   note "config $T/$_file.toml: $(tr '\n' ' ' <"$T/$_file.toml")"
 }

@@ -6,26 +6,31 @@ set -uo pipefail
 data="$1"
 mkdir -p "$data"
 
-# Live detection: a few frames of the `clean` preset as raw GREY buffers for vivid's output
-# device, and `honeycombd detect` on the same PNG files as the reference.
+# Live detection: the centres (640x480: the VM emulates its CPU, a whole 1280x960 frame takes
+# seconds to detect there) of a few `clean` frames as raw GREY buffers for vivid's output
+# device, and `honeycombd detect` on the same cropped PNG files as the reference.
 live="$data/live"
-mkdir -p "$live" "$data/tmp"
-if ! "$HC" synth --preset clean --seed 7 --count 3 --out "$data/tmp" >"$data/tmp/synth.log" 2>&1; then
-  echo "honeycombd synth failed: $(tail -n 1 "$data/tmp/synth.log")" >"$data/live.missing"
-else
-  pngs=("$data/tmp"/*.png)
-  if ! made="$("$VMHELPER" raw GREY "$live/frames.grey" "${pngs[@]}")"; then
-    echo "$made" >"$data/live.missing"
-  else
-    echo "$made"
-    # "3 GREY frames of 1280x960 written to ..." → "1280 960 3"
-    echo "$made" | awk '{ split($5, s, "x"); print s[1], s[2], $1 }' >"$live/size"
-    # An empty config: both sides use the default recipe, whatever /etc holds on this host.
-    : >"$data/tmp/empty.toml"
-    if ! "$HC" detect --config "$data/tmp/empty.toml" --json "$live/ref.json" "${pngs[@]}" \
-      >"$data/tmp/detect.log" 2>&1; then
-      echo "honeycombd detect failed: $(tail -n 1 "$data/tmp/detect.log")" >"$data/live.missing"
-    fi
-  fi
-fi
-rm -rf "$data/tmp"
+tmp="$data/tmp"
+mkdir -p "$live" "$tmp"
+live_missing() {
+  echo "$*" >"$data/live.missing"
+  rm -rf "$tmp"
+  exit 0
+}
+"$HC" synth --preset clean --seed 7 --count 3 --out "$tmp" >"$tmp/synth.log" 2>&1 ||
+  live_missing "honeycombd synth failed: $(tail -n 1 "$tmp/synth.log")"
+crops=()
+for png in "$tmp"/*.png; do
+  crop="$live/$(basename "$png" .png).640x480.png"
+  made="$("$VMHELPER" crop 640 480 "$png" "$crop")" || live_missing "$made"
+  crops+=("$crop")
+done
+[ ${#crops[@]} -gt 0 ] || live_missing "honeycombd synth wrote no PNG files"
+made="$("$VMHELPER" raw GREY "$live/frames.grey" "${crops[@]}")" || live_missing "$made"
+echo "$made"
+echo "640 480 ${#crops[@]}" >"$live/size"
+# An empty config: both sides use the default recipe, whatever /etc holds on this host.
+: >"$tmp/empty.toml"
+"$HC" detect --config "$tmp/empty.toml" --json "$live/ref.json" "${crops[@]}" >"$tmp/detect.log" 2>&1 ||
+  live_missing "honeycombd detect failed: $(tail -n 1 "$tmp/detect.log")"
+rm -rf "$tmp"

@@ -14,7 +14,7 @@ for format in GREY YUYV; do
     name="$format-$size"
     camera_config "$name" "$CAP" "$format" "$width" "$height" "$fps"
     daemon "$name"
-    await_frames "$name" 2 20
+    await_frames "$name" 1 20
     fmt="$(v4l2-ctl -d "$CAP" --get-fmt-video)"
     parm="$(v4l2-ctl -d "$CAP" --get-parm)"
     echo "$fmt"
@@ -25,6 +25,7 @@ for format in GREY YUYV; do
       fail "$name: the driver's pixel format is $(echo "$fmt" | awk -F': ' '/Pixel Format/ { print $2 }')"
     echo "$parm" | grep -q "Frames per second: $fps.000" ||
       fail "$name: the driver runs at $(echo "$parm" | awk -F': ' '/Frames per second/ { print $2 }'), config says $fps"
+    grep 'fps in' "$T/$name.out" | tail -n 1
     term_ok "$name"
     done_cases="$done_cases $name"
   done

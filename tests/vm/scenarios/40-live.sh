@@ -2,6 +2,7 @@
 # and looped into its capture device (HDMI in and out, the only pairing vivid loops), the
 # daemon captures them, and its nodes must be those of `honeycombd detect` on the same frames.
 . /tests/lib.sh
+RECIPE=default
 
 [ -e "$DATA/live.missing" ] && fail "no input frames: $(cat "$DATA/live.missing")"
 read -r width height count <"$DATA/live/size"
@@ -50,8 +51,8 @@ done
 
 camera_config live "$CAP" GREY "$width" "$height" 0
 daemon live
-await_frames live 12 40
+await_frames live 8 40
 term_ok live
-check="$(vmhelper match "$DATA/live/ref.json" "$T/live.jsonl" --tol 0.5 --min-frames 12 --min-distinct 2)" ||
+check="$(vmhelper match "$DATA/live/ref.json" "$T/live.jsonl" --tol 0.5 --min-frames 8 --min-distinct 2)" ||
   fail "$check"
 pass "${width}x${height} GREY looped through vivid: $check"

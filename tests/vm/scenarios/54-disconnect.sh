@@ -6,16 +6,29 @@
 vivid_load
 # Back-off capped at 2 s, so the re-plug is noticed soon.
 streaming_daemon unplug "reopen_max_ms = 2000"
+pid="$(pid_of unplug)"
+ticks="$(cpu_ticks "$pid")"
+sleep 2
+note "CPU while streaming: $(($(cpu_ticks "$pid") - ticks)) ticks in 2 s; threads: $(thread_ticks "$pid")"
 ctl "$CAP" disconnect=1
 at="$(now)"
 wait_for 10 reported_lost unplug ||
   fail "no log line saying the camera was lost within 10 s of the disconnect: $(log_tail unplug)"
 running unplug || fail "the daemon exited when the camera was unplugged: $(log_tail unplug)"
 
+# Frames still in the workers are finished first (slow under TCG); then nothing is left to do.
+settled() {
+  _was="$(lines "$T/unplug.jsonl")"
+  sleep 1.5
+  [ "$(lines "$T/unplug.jsonl")" = "$_was" ]
+}
+wait_for 20 settled || fail "JSON lines kept coming for 20 s after the camera was lost"
 pid="$(pid_of unplug)"
 ticks="$(cpu_ticks "$pid")"
+note "threads when lost: $(thread_ticks "$pid")"
 sleep 3
 used=$(($(cpu_ticks "$pid") - ticks))
+note "threads 3 s later: $(thread_ticks "$pid")"
 note "CPU while lost: $used ticks in 3 s"
 # A busy retry loop burns a whole CPU (300 ticks in 3 s); back-off leaves it nearly idle.
 [ "$used" -le 30 ] || fail "the daemon used $used/300 CPU ticks in 3 s while the camera was lost (busy loop)"

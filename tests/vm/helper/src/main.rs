@@ -2,6 +2,8 @@
 //!
 //! * `vmhelper raw GREY|YUYV OUT IN.png...` writes the frames of 8-bit grey PNG files as raw
 //!   V4L2 buffers, one after the other, for `v4l2-ctl --stream-from` on vivid's output device;
+//! * `vmhelper crop WIDTH HEIGHT IN.png OUT.png` writes the centre of an 8-bit grey PNG: the
+//!   VM emulates the CPU, so the live scenario works on a part of the synthetic frame;
 //! * `vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]` checks that every
 //!   detection in RUN (the daemon's JSON lines) has the same nodes as one of the detections in
 //!   REF (`honeycombd detect` on the frames that were looped): same count, each node within
@@ -20,8 +22,9 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("raw") => raw(&args[1..]),
+        Some("crop") => crop(&args[1..]),
         Some("match") => match_nodes(&args[1..]),
-        _ => Err("usage: vmhelper raw GREY|YUYV OUT IN.png... | vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]".into()),
+        _ => Err("usage: vmhelper raw GREY|YUYV OUT IN.png... | vmhelper crop W H IN.png OUT.png | vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]".into()),
     };
     match result {
         Ok(line) => {
@@ -80,6 +83,41 @@ fn raw(args: &[String]) -> Result<String, String> {
         inputs.len(),
         size.0,
         size.1
+    ))
+}
+
+fn crop(args: &[String]) -> Result<String, String> {
+    let [width, height, input, output] = args else {
+        return Err("usage: vmhelper crop WIDTH HEIGHT IN.png OUT.png".into());
+    };
+    let width: u32 = width.parse().map_err(|e| format!("WIDTH {width}: {e}"))?;
+    let height: u32 = height
+        .parse()
+        .map_err(|e| format!("HEIGHT {height}: {e}"))?;
+    let (full_width, full_height, grey) = read_grey_png(input)?;
+    if width == 0 || height == 0 || width > full_width || height > full_height {
+        return Err(format!(
+            "{input}: {full_width}x{full_height} has no {width}x{height} part"
+        ));
+    }
+    let (left, top) = ((full_width - width) / 2, (full_height - height) / 2);
+    let part: Vec<u8> = (top..top + height)
+        .flat_map(|y| {
+            let start = (y * full_width + left) as usize;
+            grey[start..start + width as usize].iter().copied()
+        })
+        .collect();
+    let file =
+        std::fs::File::create(output).map_err(|e| format!("{output}: cannot create: {e}"))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder
+        .write_header()
+        .and_then(|mut writer| writer.write_image_data(&part))
+        .map_err(|e| format!("{output}: cannot write: {e}"))?;
+    Ok(format!(
+        "{output}: {width}x{height} from ({left}, {top}) of {input}"
     ))
 }
 
