@@ -28,17 +28,16 @@ now() { cut -d' ' -f1 /proc/uptime; }
 # Seconds from $1 (a `now` value) to now.
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.2f", b - a }'; }
 
-# wait_for SECONDS COMMAND...: polls COMMAND every 0.1 s; status 0 when it succeeded in time.
+# wait_for SECONDS COMMAND...: runs COMMAND every 0.1 s until it succeeds (status 0) or
+# SECONDS have passed by the clock (status 1), however long COMMAND itself takes.
 wait_for() {
-  _limit=$(($1 * 10))
+  _until="$(awk -v a="$(now)" -v s="$1" 'BEGIN { printf "%.2f", a + s }')"
   shift
-  _i=0
-  while [ "$_i" -lt "$_limit" ]; do
+  while :; do
     if "$@"; then return 0; fi
+    awk -v a="$(now)" -v b="$_until" 'BEGIN { exit !(a >= b) }' && return 1
     sleep 0.1
-    _i=$((_i + 1))
   done
-  return 1
 }
 
 # vivid_load [PARAM=VALUE...]: loads vivid as capture + output and waits for both nodes.
@@ -174,11 +173,12 @@ await_frames() {
   fail "honeycombd run wrote $(lines "$T/$1.jsonl") of $2 JSON lines in $3 s: $(log_tail "$1")"
 }
 
-# term_ok NAME: SIGTERM must end the daemon with status 0 within 2 s (the brief's limit).
+# term_ok NAME [LIMIT]: SIGTERM must end the daemon with status 0 within LIMIT seconds (the
+# brief's 2 s unless given).
 term_ok() {
-  stop_term "$1" 2
-  [ -n "$STOP_RC" ] || fail "honeycombd run still running 2 s after SIGTERM${2:+ ($2)}"
-  [ "$STOP_RC" = 0 ] || fail "honeycombd run exited with status $STOP_RC on SIGTERM${2:+ ($2)}: $(log_tail "$1")"
+  stop_term "$1" "${2:-2}"
+  [ -n "$STOP_RC" ] || fail "honeycombd run still running ${2:-2} s after SIGTERM: $(log_tail "$1")"
+  [ "$STOP_RC" = 0 ] || fail "honeycombd run exited with status $STOP_RC on SIGTERM: $(log_tail "$1")"
   note "SIGTERM: exit 0 after $STOP_SECS s"
 }
 

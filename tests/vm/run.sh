@@ -17,7 +17,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
 cache="$here/cache"
 # The whole boot, every scenario included, must end within this; a hung VM is a failure.
-vm_time_limit="${HC_VM_TIME_LIMIT:-240}"
+vm_time_limit="${HC_VM_TIME_LIMIT:-300}"
 mkdir -p "$cache"
 
 log() { printf 'vm: %s\n' "$*" >&2; }

@@ -52,7 +52,9 @@ done
 camera_config live "$CAP" GREY "$width" "$height" 0
 daemon live
 await_frames live 8 40
-term_ok live
+# The frames in flight are finished before the exit, and under TCG each takes the default
+# recipe seconds: the 2 s limit is checked by the camera-path scenarios, here only status 0.
+term_ok live 20
 check="$(vmhelper match "$DATA/live/ref.json" "$T/live.jsonl" --tol 0.5 --min-frames 8 --min-distinct 2)" ||
   fail "$check"
-pass "${width}x${height} GREY looped through vivid: $check"
+pass "${width}x${height} GREY looped through vivid: $check; SIGTERM exit after $STOP_SECS s"

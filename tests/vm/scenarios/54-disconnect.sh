@@ -22,7 +22,8 @@ settled() {
   sleep 1.5
   [ "$(lines "$T/unplug.jsonl")" = "$_was" ]
 }
-wait_for 20 settled || fail "JSON lines kept coming for 20 s after the camera was lost"
+wait_for 10 settled || fail "JSON lines kept coming for 10 s after the camera was lost ($(lines "$T/unplug.jsonl") now): $(log_tail unplug)"
+note "lost reported after $(since "$at") s, $(lines "$T/unplug.jsonl") JSON lines"
 pid="$(pid_of unplug)"
 ticks="$(cpu_ticks "$pid")"
 note "threads when lost: $(thread_ticks "$pid")"

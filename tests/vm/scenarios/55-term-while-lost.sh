@@ -7,5 +7,5 @@ ctl "$CAP" disconnect=1
 wait_for 10 reported_lost lost ||
   fail "no log line saying the camera was lost within 10 s of the disconnect: $(log_tail lost)"
 sleep 1
-term_ok lost "camera lost"
+term_ok lost
 pass "SIGTERM while the camera was lost: exit 0 after $STOP_SECS s"
