@@ -1,5 +1,6 @@
 //! `honeycombd listen`: decodes and prints serial protocol traffic for someone debugging a
-//! controller. It only listens; it never answers.
+//! controller. It only listens, never answers: connect it to a second adapter tapping the line
+//! (the daemon holds its own port exclusively).
 
 use crate::protocol::{self, Decoder};
 use std::io::{Read, Write};
