@@ -2,7 +2,11 @@
 # Runs the `paper` recipe in honeycombd and in OpenCV (benches/opencv_reference.py) on the same
 # frames, one thread each, and prints the time ratio honeycombd / OpenCV per stage and in
 # total, plus both programs' segment counts and wall coverage, scored by the same
-# `honeycombd eval` code. Fails when the outputs are not comparable.
+# `honeycombd eval` code, and compares every stage image before the Hough transform pixel
+# for pixel. Fails when the outputs are not comparable: a stage image differs, the total
+# segment count differs by more than 5 % or the total wall coverage by more than 3 points.
+# (Per frame, segment counts differ by a few percent: both Hough transforms visit the
+# pixels in random order, each with its own generator.)
 #
 #   benches/compare_opencv.sh [TRUTH_DIR] [RUNS]
 #
@@ -23,20 +27,23 @@ cargo build --release --quiet
 bin=target/release/honeycombd
 
 rm -rf "$work"
-mkdir -p "$work/opencv"
+mkdir -p "$work/opencv" "$work/opencv_stages" "$work/honeycombd_stages"
 frames=()
 for truth in "$truth_dir"/*.truth.json; do
     frames+=("${truth%.truth.json}.png")
 done
 
 "$venv/bin/python" benches/opencv_reference.py --runs "$runs" --out "$work/opencv" \
-    "${frames[@]}" >"$work/opencv_timing.jsonl"
+    --stages "$work/opencv_stages" "${frames[@]}" >"$work/opencv_timing.jsonl"
+"$bin" detect --recipe paper --stages "$work/honeycombd_stages" --json "$work/honeycombd.json" \
+    "${frames[@]}"
 "$bin" bench --recipe paper --runs "$runs" --json "${frames[@]}" >"$work/honeycombd_timing.jsonl"
 "$bin" eval --truth-dir "$truth_dir" --detections "$work/opencv" --json >"$work/opencv_eval.json"
 "$bin" eval --truth-dir "$truth_dir" --recipe paper --json >"$work/honeycombd_eval.json"
 
 "$venv/bin/python" - "$work" <<'EOF'
-import json, os, sys, statistics
+import glob, json, os, sys, statistics
+import cv2
 
 work = sys.argv[1]
 def lines(name):
@@ -78,10 +85,27 @@ for frame, t in theirs.items():
     o = ours[frame]
     co, ct = ours_cov[stem]["wall_coverage"], theirs_cov[stem]["wall_coverage"]
     print(f"{stem:<24}{o['segments']:>14}{t['segments']:>12}{fmt(co):>15}{fmt(ct):>12}")
-    if t["segments"] and abs(o["segments"] - t["segments"]) > 0.05 * t["segments"]:
-        problems.append(f"{stem}: segment counts differ by more than 5%")
 co, ct = ours_eval["total"]["wall_coverage"], theirs_eval["total"]["wall_coverage"]
-print(f"{'total':<24}{'':>26}{fmt(co):>15}{fmt(ct):>12}")
+so = sum(o["segments"] for o in ours.values())
+st = sum(t["segments"] for t in theirs.values())
+print(f"{'total':<24}{so:>14}{st:>12}{fmt(co):>15}{fmt(ct):>12}")
+if abs(so - st) > 0.05 * st:
+    problems.append(f"total segment counts differ by more than 5% ({so} vs {st})")
+
+compared = differing = 0
+for theirs_png in sorted(glob.glob(os.path.join(work, "opencv_stages", "*.png"))):
+    stem_stage = os.path.basename(theirs_png)[:-4]
+    for stem in ours_cov:
+        if stem_stage.startswith(stem + "_"):
+            stage = stem_stage[len(stem) + 1:]
+            ours_png = os.path.join(work, "honeycombd_stages", f"{stem}.{stage}.png")
+            a, b = cv2.imread(ours_png, cv2.IMREAD_GRAYSCALE), cv2.imread(theirs_png, cv2.IMREAD_GRAYSCALE)
+            compared += 1
+            if a is None or a.shape != b.shape or (a != b).any():
+                differing += 1
+                n = "missing" if a is None else int((a != b).sum()) if a.shape == b.shape else "size"
+                problems.append(f"{stem} stage {stage}: images differ ({n} pixels)")
+print(f"stage images before the Hough transform: {compared} compared, {differing} differ")
 print(f"false-line rate: honeycombd {fmt(ours_eval['total']['false_line_rate'])}, "
       f"OpenCV {fmt(theirs_eval['total']['false_line_rate'])}")
 if co is None or ct is None or abs(co - ct) > 0.03:

@@ -1,5 +1,6 @@
 //! `honeycombd eval` end to end: scoring detection files against truth files, and the
-//! one-line errors (exit code 2) for a missing, corrupt or empty input.
+//! one-line errors (exit code 2) for a missing, corrupt or empty input; and the OpenCV
+//! reference script's parameters against the `paper` recipe's defaults.
 
 use serde_json::{json, Value};
 use std::path::Path;
@@ -178,4 +179,35 @@ fn missing_image_beside_truth_is_named() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr_line(&out).contains("lonely.png"));
+}
+
+#[test]
+fn opencv_reference_uses_the_paper_defaults() {
+    let script = include_str!("../benches/opencv_reference.py");
+    let constant = |name: &str| -> String {
+        let prefix = format!("{name} = ");
+        script
+            .lines()
+            .find_map(|l| l.strip_prefix(&prefix))
+            .unwrap_or_else(|| panic!("{name} not in opencv_reference.py"))
+            .trim()
+            .trim_matches('"')
+            .to_string()
+    };
+    let number = |name: &str| constant(name).parse::<f64>().unwrap();
+    let paper = honeycombd::recipe::PaperParams::default();
+    assert_eq!(number("LEVEL"), f64::from(paper.level));
+    let polarity = serde_json::to_value(paper.polarity).unwrap();
+    assert_eq!(constant("POLARITY"), polarity.as_str().unwrap());
+    assert_eq!(number("HOUGH_RHO"), paper.hough.rho);
+    assert_eq!(number("HOUGH_THETA_DEG"), paper.hough.theta_deg);
+    assert_eq!(number("HOUGH_THRESHOLD"), f64::from(paper.hough.threshold));
+    assert_eq!(
+        number("HOUGH_MIN_LINE_LENGTH"),
+        f64::from(paper.hough.min_line_length)
+    );
+    assert_eq!(
+        number("HOUGH_MAX_LINE_GAP"),
+        f64::from(paper.hough.max_line_gap)
+    );
 }

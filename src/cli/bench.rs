@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Frames to time (PNG/JPEG/PGM).
-    #[arg(required = true)]
+    /// Frames to time (PNG/JPEG/PGM); default: synthetic `paper` 1280x960 and `hd`
+    /// 1920x1080 frames from `honeycombd synth`.
     pub frames: Vec<PathBuf>,
     /// Recipes to time, in order.
     #[arg(long = "recipe", default_values = ["paper", "graph"])]
@@ -43,6 +43,9 @@ pub struct Args {
     #[arg(long)]
     pub json: bool,
 }
+
+/// Synthetic frames timed when none are given: 1280x960 and 1920x1080.
+pub const SYNTH_PRESETS: [&str; 2] = ["paper", "hd"];
 
 /// Median and 95th percentile (nearest rank) of a stage's times.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -157,6 +160,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut frames = Vec::new();
     for path in &args.frames {
         frames.push((path.display().to_string(), super::eval::read_gray(path)?));
+    }
+    if frames.is_empty() {
+        for preset in SYNTH_PRESETS {
+            let (gray, _) = crate::synth::render(preset, 1)?;
+            frames.push((format!("synth:{preset}:1"), gray));
+        }
     }
     for (frame, gray) in &frames {
         for (recipe, detector) in &mut detectors {
