@@ -3,8 +3,10 @@
 //! go through exactly the same code after the source is open.
 
 use crate::config::Config;
+use crate::link::SerialSink;
 use crate::notify::Notifier;
-use crate::pipeline::{Observer, Pipeline, Sink, Stats, TestHooks};
+use crate::pipeline::{FrameResult, Observer, Pipeline, Sink, Stats, TestHooks};
+use crate::protocol::CameraState;
 use crate::sinks::{JsonSink, OverlaySink};
 use crate::source::Source;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,9 +40,58 @@ pub fn stop_on_signal(notifier: Notifier) -> anyhow::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// The serial link as a pipeline sink: results are handed to the link's own thread, so a
+/// slow or absent controller never holds up the pipeline.
+pub struct LinkSink(Option<SerialSink>);
+
+impl LinkSink {
+    pub fn new(link: SerialSink) -> LinkSink {
+        LinkSink(Some(link))
+    }
+}
+
+impl Sink for LinkSink {
+    fn accept(&mut self, result: &FrameResult) -> anyhow::Result<()> {
+        if let Some(link) = &self.0 {
+            link.offer(result.seq, result.timestamp_us, &result.detection);
+        }
+        Ok(())
+    }
+
+    fn statistics(&mut self, stats: &Stats) {
+        let camera = match stats.source_state.as_str() {
+            "streaming" => CameraState::Streaming,
+            "lost" | "reopening" => CameraState::Lost,
+            "stalled" => CameraState::Stalled,
+            "replay" | "ended" => CameraState::Replay,
+            _ => CameraState::Unknown,
+        };
+        if let Some(link) = &self.0 {
+            link.update_status(stats.fps_in, stats.fps_out, stats.dropped, camera);
+        }
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        if let Some(link) = self.0.take() {
+            let s = link.shutdown();
+            log::info!(
+                "serial link: {} results offered, {} sent, {} acknowledged, {} superseded, {} retransmits, {} failed",
+                s.offered, s.sent, s.acked, s.superseded, s.retransmits, s.failed
+            );
+        }
+        Ok(())
+    }
+}
+
 /// The sinks the config asks for, in the order they receive each result.
 pub fn sinks_from_config(config: &Config) -> anyhow::Result<Vec<Box<dyn Sink>>> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    if config.serial.enabled() {
+        sinks.push(Box::new(LinkSink::new(SerialSink::start(
+            &config.serial,
+            &config.calibration,
+        )?)));
+    }
     if !config.output.json.is_empty() {
         sinks.push(Box::new(JsonSink::open(&config.output.json)?));
     }

@@ -448,6 +448,7 @@ fn capture_loop(
 ) -> anyhow::Result<()> {
     let mut order = 0u64;
     let mut taken = 0u64;
+    let live = source.is_live();
     let publish = |source: &dyn Source| {
         *shared.source.lock().unwrap() = (source.counters(), source.state());
     };
@@ -469,7 +470,13 @@ fn capture_loop(
                     frame,
                 };
                 order += 1;
-                // Never wait for the workers: make room by dropping the oldest waiting frame.
+                if !live {
+                    if frame_tx.send(queued).is_err() {
+                        return Ok(());
+                    }
+                    continue;
+                }
+                // Never make a live source wait: make room by dropping the oldest waiting frame.
                 loop {
                     match frame_tx.try_send(queued) {
                         Ok(()) => break,

@@ -527,4 +527,8 @@ impl Source for Replay {
     fn counters(&self) -> SourceCounters {
         self.counters
     }
+
+    fn is_live(&self) -> bool {
+        self.options.realtime
+    }
 }

@@ -34,4 +34,10 @@ pub trait Source: Send {
     /// Short state for STATUS lines: `streaming`, `lost`, `reopening`, `replay`, ...
     fn state(&self) -> &'static str;
     fn counters(&self) -> SourceCounters;
+    /// Whether frames keep coming whether or not anyone takes them (a camera, a replay in
+    /// real time). The pipeline never makes such a source wait and drops frames instead; a
+    /// source that can wait (a replay as fast as possible) waits, so no frame is dropped.
+    fn is_live(&self) -> bool {
+        true
+    }
 }

@@ -1,18 +1,121 @@
-//! `honeycombd demo`.
+//! `honeycombd demo`: the whole product on a machine with no camera and no controller — a
+//! bundled recording → the pipeline → the serial link over a kernel pseudo-terminal pair →
+//! the reference controller on a thread of this process, which prints what it receives.
 
-use std::path::PathBuf;
+use crate::config::Config;
+use crate::daemon::{serve, LinkSink};
+use crate::link::sim::{run_controller, Event, SimOptions};
+use crate::link::{pty_pair, SerialSink};
+use crate::notify::Notifier;
+use crate::pipeline::Sink;
+use crate::recording::{Replay, ReplayOptions};
+use crate::sinks::OverlaySink;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// The recording the demo plays when none is given.
+const DEFAULT_RECORDING: &str = "recordings/paper-mjpeg";
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recording to play (default: the bundled one).
+    /// Recording to play (default: the bundled `recordings/paper-mjpeg`).
     #[arg(long)]
     pub source: Option<PathBuf>,
-    /// Overlay image to write.
+    /// Overlay image of the last frame, with walls and nodes drawn.
     #[arg(long, default_value = "demo-overlay.png")]
     pub overlay: PathBuf,
+    /// Config file for recipe, pipeline and calibration (the serial port is the demo's own).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// The bundled recording, found from the working directory or, for an installed binary run
+/// elsewhere, from the source tree it was built from.
+fn default_recording() -> PathBuf {
+    let here = Path::new(DEFAULT_RECORDING);
+    if here.exists() {
+        here.to_path_buf()
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_RECORDING)
+    }
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let _ = args;
-    anyhow::bail!("`demo` is not implemented yet")
+    let mut config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    };
+    crate::logging::init(&config.logging);
+    let source_path = args.source.unwrap_or_else(default_recording);
+    let source = Replay::open(&source_path, ReplayOptions::default())?;
+    let frames = source.len();
+
+    let mut pty = pty_pair()?;
+    config.serial.port = pty.path.display().to_string();
+    println!(
+        "demo: {} ({frames} frames) → recipe {} → serial link on {} → reference controller",
+        source_path.display(),
+        config.recipe.name,
+        pty.path.display()
+    );
+
+    let controller_stop = Arc::new(AtomicBool::new(false));
+    let controller = {
+        let stop = controller_stop.clone();
+        std::thread::spawn(move || {
+            run_controller(
+                &mut pty.controller,
+                &SimOptions::default(),
+                &stop,
+                |event| {
+                    if let Event::Result(r) = event {
+                        let first: Vec<String> = r
+                            .nodes
+                            .iter()
+                            .take(3)
+                            .map(|n| format!("({:.2}, {:.2})", n.x_mm(), n.y_mm()))
+                            .collect();
+                        println!(
+                            "controller: frame {:3}: {:5} nodes, first at {} mm",
+                            r.frame,
+                            r.nodes.len(),
+                            first.join(" ")
+                        );
+                    }
+                },
+            )
+        })
+    };
+
+    let sinks: Vec<Box<dyn Sink>> = vec![
+        Box::new(LinkSink::new(SerialSink::start(
+            &config.serial,
+            &config.calibration,
+        )?)),
+        Box::new(OverlaySink::new(&args.overlay, 1)),
+    ];
+    let stop = crate::daemon::stop_on_signal(Notifier::default())?;
+    let stats = serve(&config, Box::new(source), sinks, Notifier::default(), stop)?;
+
+    controller_stop.store(true, Ordering::Relaxed);
+    let sim = controller
+        .join()
+        .map_err(|_| anyhow::anyhow!("controller thread panicked"))??;
+    drop(pty.hold);
+    println!(
+        "pipeline: {} frames in, {} results out, {} dropped, {} bad, capture-to-sink p50 {:.1} ms p99 {:.1} ms",
+        stats.frames_in,
+        stats.frames_out,
+        stats.dropped,
+        stats.bad,
+        stats.capture_to_sink_ms.p50,
+        stats.capture_to_sink_ms.p99
+    );
+    println!(
+        "controller: {} frames, {} complete results, {} damaged, {} repeats, {} ACKs sent",
+        sim.frames, sim.results, sim.damaged, sim.repeats, sim.acks_sent
+    );
+    println!("overlay of the last frame: {}", args.overlay.display());
+    Ok(())
 }

@@ -1,0 +1,254 @@
+//! The daemon's replay path end to end, through the real binary: bundled recordings give the
+//! same nodes as `detect`, corrupt frames are counted and skipped, slow workers make capture
+//! drop frames instead of slowing down, and SIGTERM stops it cleanly with the last result out.
+
+use honeycombd::detection::Detection;
+use honeycombd::recipe::{detector, RecipeConfig, Trace};
+use honeycombd::recording::{Replay, ReplayOptions};
+use honeycombd::source::{Next, Source};
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_honeycombd");
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn bundled_recordings() -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(repo("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("index.tsv").is_file())
+        .collect();
+    dirs.sort();
+    assert!(
+        dirs.len() >= 2,
+        "recordings/ must hold at least two recordings"
+    );
+    dirs
+}
+
+/// Every frame of a recording decoded and detected in this process, in order.
+fn detect_in_process(dir: &Path) -> Vec<(u64, Detection)> {
+    let mut source = Replay::open(dir, ReplayOptions::default()).unwrap();
+    let mut recipe = detector(&RecipeConfig::default(), None).unwrap();
+    let mut out = Vec::new();
+    loop {
+        match source.next().unwrap() {
+            Next::Frame(f) => {
+                let gray = f.to_gray().unwrap();
+                out.push((f.seq, recipe.detect(&gray, &mut Trace::default())));
+            }
+            Next::End => break,
+            Next::Idle => {}
+            Next::Bad { seq, reason } => panic!("bundled frame {seq} is bad: {reason}"),
+        }
+    }
+    out
+}
+
+fn replay_json(args: &[&str]) -> (std::process::Output, Vec<Value>) {
+    let out = Command::new(BIN)
+        .arg("replay")
+        .args(args)
+        .args(["--json", "-"])
+        .env("HONEYCOMBD_LOG", "warn")
+        .output()
+        .unwrap();
+    let lines = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (out, lines)
+}
+
+#[test]
+fn replay_of_each_bundled_recording_matches_detection_frame_by_frame() {
+    for dir in bundled_recordings() {
+        let expected = detect_in_process(&dir);
+        let (out, lines) = replay_json(&[dir.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(
+            lines.len(),
+            expected.len(),
+            "{}: frames missing",
+            dir.display()
+        );
+        for (line, (seq, det)) in lines.iter().zip(&expected) {
+            assert_eq!(line["seq"].as_u64(), Some(*seq));
+            let nodes: Vec<(f64, f64)> = line["nodes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|n| (n["x"].as_f64().unwrap(), n["y"].as_f64().unwrap()))
+                .collect();
+            let want: Vec<(f64, f64)> = det.nodes.iter().map(|n| (n.x, n.y)).collect();
+            assert_eq!(nodes, want, "{} frame {seq}", dir.display());
+            assert!(!want.is_empty() || det.segments.is_empty());
+        }
+    }
+}
+
+fn copy_recording(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, to.join(p.file_name().unwrap())).unwrap();
+    }
+}
+
+fn frame_files(dir: &Path, ext: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == ext))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_truncated_mjpeg_frame_is_counted_and_the_rest_are_processed() {
+    let mjpeg = bundled_recordings()
+        .into_iter()
+        .find(|d| !frame_files(d, "mjpeg").is_empty())
+        .expect("an MJPEG recording");
+    let tmp = tempfile::tempdir().unwrap();
+    copy_recording(&mjpeg, tmp.path());
+    let files = frame_files(tmp.path(), "mjpeg");
+    let victim = &files[1];
+    let bytes = std::fs::read(victim).unwrap();
+    std::fs::write(victim, &bytes[..bytes.len() / 2]).unwrap();
+    let (out, lines) = replay_json(&[tmp.path().to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        lines.len(),
+        files.len() - 1,
+        "only the corrupt frame is missing"
+    );
+    assert!(
+        stderr.contains("rejected") || stderr.contains("bad"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_missing_frame_file_or_truncated_index_is_a_clear_error() {
+    let dir = &bundled_recordings()[0];
+    let tmp = tempfile::tempdir().unwrap();
+    copy_recording(dir, tmp.path());
+    let index = tmp.path().join("index.tsv");
+    let text = std::fs::read_to_string(&index).unwrap();
+    std::fs::write(&index, &text[..text.len() - 7]).unwrap();
+    let (out, _) = replay_json(&[tmp.path().to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("index.tsv"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+}
+
+/// Peak resident memory of a running process in kB.
+fn vm_hwm_kb(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn slow_workers_drop_frames_and_memory_stays_bounded() {
+    let dir = &bundled_recordings()[0];
+    let child = Command::new(BIN)
+        .args([
+            "replay",
+            dir.to_str().unwrap(),
+            "--loop",
+            "--realtime",
+            "--json",
+            "-",
+        ])
+        .env("HONEYCOMBD_TEST_SLOW_WORKER_MS", "200")
+        .env("HONEYCOMBD_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let early = vm_hwm_kb(child.id());
+    std::thread::sleep(Duration::from_millis(2500));
+    let late = vm_hwm_kb(child.id());
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let last = stderr
+        .lines()
+        .rev()
+        .find(|l| l.contains("stopped:"))
+        .unwrap();
+    let dropped: u64 = last
+        .split("dropped ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    let results = String::from_utf8_lossy(&out.stdout).lines().count() as u64;
+    assert!(
+        dropped > results,
+        "a 30 frames/s replay must outrun 200 ms workers: {last}"
+    );
+    assert!(
+        late < early + 8 * 1024,
+        "peak RSS grew from {early} kB to {late} kB"
+    );
+}
+
+#[test]
+fn sigterm_on_a_looping_replay_exits_0_within_2_s_with_the_last_result_flushed() {
+    let dir = &bundled_recordings()[0];
+    let mut child = Command::new(BIN)
+        .args([
+            "replay",
+            dir.to_str().unwrap(),
+            "--loop",
+            "--realtime",
+            "--json",
+            "-",
+        ])
+        .env("HONEYCOMBD_LOG", "warn")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    assert!(first.contains("\"seq\""), "{first}");
+    let sent = Instant::now();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    assert!(
+        sent.elapsed() < Duration::from_secs(2),
+        "took {:?}",
+        sent.elapsed()
+    );
+    assert!(status.success(), "{status}");
+    let rest: Vec<String> = stdout.lines().map(|l| l.unwrap()).collect();
+    for line in &rest {
+        let v: Value = serde_json::from_str(line).expect("every line whole");
+        assert!(v["seq"].is_u64());
+    }
+}
