@@ -531,10 +531,10 @@ impl Link {
             match port.read(&mut buf) {
                 Ok(0) => return Err(io::Error::new(io::ErrorKind::BrokenPipe, "end of file")),
                 Ok(n) => {
-                    let mut frames = Vec::new();
-                    self.decoder.feed(&buf[..n], |r| frames.push(r));
-                    for r in frames {
-                        self.receive(port, r)?;
+                    for &byte in &buf[..n] {
+                        if let Some(frame) = self.decoder.push(byte) {
+                            self.receive(port, frame)?;
+                        }
                     }
                 }
                 Err(e) if e.kind() == io::ErrorKind::TimedOut => {}

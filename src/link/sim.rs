@@ -152,10 +152,10 @@ impl Controller {
             }
             Err(e) => return Err(e),
         };
-        let mut frames = Vec::new();
-        self.decoder.feed(&buf[..n], |r| frames.push(r));
-        for frame in frames {
-            self.handle(port, frame, on_event)?;
+        for &byte in &buf[..n] {
+            if let Some(frame) = self.decoder.push(byte) {
+                self.handle(port, frame, on_event)?;
+            }
         }
         Ok(())
     }
