@@ -243,15 +243,40 @@ fn ridge_centre(
     }
     let half = base + 0.5 * height;
     let (mut i0, mut i1) = (peak_i, peak_i);
-    while i0 > 0 && profile[i0 - 1] > half {
-        i0 -= 1;
+    // A glued double wall shows two foils with a dark seam: runs above half height separated
+    // by a dip of at most `max_dip` samples belong to one wall.
+    let max_dip = (1.5 / step) as usize;
+    loop {
+        while i0 > 0 && profile[i0 - 1] > half {
+            i0 -= 1;
+        }
+        let mut j = i0;
+        while j > 0 && i0 - j < max_dip && profile[j - 1] <= half {
+            j -= 1;
+        }
+        if j > 0 && j < i0 && profile[j - 1] > half {
+            i0 = j - 1;
+        } else {
+            break;
+        }
     }
-    while i1 + 1 < profile.len() && profile[i1 + 1] > half {
-        i1 += 1;
+    loop {
+        while i1 + 1 < profile.len() && profile[i1 + 1] > half {
+            i1 += 1;
+        }
+        let mut j = i1;
+        while j + 1 < profile.len() && j - i1 < max_dip && profile[j + 1] <= half {
+            j += 1;
+        }
+        if j + 1 < profile.len() && j > i1 && profile[j + 1] > half {
+            i1 = j + 1;
+        } else {
+            break;
+        }
     }
     let (mut sw, mut so) = (0f32, 0f32);
     for (i, &v) in profile.iter().enumerate().take(i1 + 1).skip(i0) {
-        let w = v - half;
+        let w = (v - half).max(0.0);
         sw += w;
         so += w * (i as i32 - half_steps) as f32 * step;
     }

@@ -36,6 +36,9 @@ pub struct GraphParams {
     pub min_contrast: f64,
     /// Holes in the binarised walls smaller than this many pixels are filled.
     pub max_hole_px: u32,
+    /// Holes of any length whose mean width is at most this many pixels are filled (the dark
+    /// seam between the two foils of a glued double wall).
+    pub max_seam_width_px: f64,
     /// Wall pieces smaller than this many pixels are removed before thinning.
     pub min_blob_px: u32,
     /// Spurs (a free end on a junction) shorter than this many wall thicknesses are pruned.
@@ -60,6 +63,7 @@ impl Default for GraphParams {
             threshold_scale: 1.0,
             min_contrast: 12.0,
             max_hole_px: 60,
+            max_seam_width_px: 2.5,
             min_blob_px: 30,
             spur_len: 2.5,
             merge_len: 1.5,
@@ -76,6 +80,7 @@ impl GraphParams {
         check_range("threshold_scale", self.threshold_scale, 0.1, 10.0)?;
         check_range("min_contrast", self.min_contrast, 0.0, 255.0)?;
         check_range("max_hole_px", self.max_hole_px, 0, 100_000)?;
+        check_range("max_seam_width_px", self.max_seam_width_px, 0.0, 20.0)?;
         check_range("min_blob_px", self.min_blob_px, 0, 100_000)?;
         check_range("spur_len", self.spur_len, 0.0, 50.0)?;
         check_range("merge_len", self.merge_len, 0.0, 50.0)?;
@@ -172,7 +177,8 @@ impl Detect for GraphDetector {
 
         let started = Instant::now();
         let (bin, stack, seen) = (&mut self.binary, &mut self.stack, &mut self.seen);
-        thin::flip_small_components(bin, w, h, 0, p.max_hole_px as usize, stack, seen);
+        let seam = p.max_seam_width_px as f32;
+        thin::flip_components(bin, w, h, 0, p.max_hole_px as usize, seam, stack, seen);
         thin::flip_small_components(bin, w, h, 1, p.min_blob_px as usize, stack, seen);
         let foreground = bin.iter().filter(|&&v| v == 1).count();
         thin::thin(bin, w, h, &mut self.cand, &mut self.del);

@@ -57,6 +57,24 @@ pub fn flip_small_components(
     stack: &mut Vec<u32>,
     label: &mut Vec<bool>,
 ) {
+    flip_components(img, width, height, value, min_area, 0.0, stack, label);
+}
+
+/// Like [`flip_small_components`], but also flips components of any area up to `max_extent`
+/// pixels across whose mean width (area over the diagonal of the bounding box) is at most
+/// `max_mean_width`: the dark seam between the two foils of a glued double wall is long but
+/// thin, a cell's interior is wide.
+#[allow(clippy::too_many_arguments)]
+pub fn flip_components(
+    img: &mut [u8],
+    width: usize,
+    height: usize,
+    value: u8,
+    min_area: usize,
+    max_mean_width: f32,
+    stack: &mut Vec<u32>,
+    label: &mut Vec<bool>,
+) {
     label.clear();
     label.resize(width * height, false);
     let mut members: Vec<u32> = Vec::new();
@@ -69,10 +87,16 @@ pub fn flip_small_components(
         stack.push(start as u32);
         label[start] = true;
         let mut touches_frame = false;
+        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+        let mut too_big = false;
         while let Some(p) = stack.pop() {
             let p = p as usize;
             members.push(p as u32);
             let (x, y) = (p % width, p / width);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
             if x == 0 || y == 0 || x == width - 1 || y == height - 1 {
                 touches_frame = true;
                 continue;
@@ -83,12 +107,17 @@ pub fn flip_small_components(
                     stack.push(q as u32);
                 }
             }
-            // Large components cannot be flipped: stop collecting their members early.
             if members.len() >= min_area {
-                touches_frame = true;
+                let diagonal = (((x1 - x0 + 1).pow(2) + (y1 - y0 + 1).pow(2)) as f32).sqrt();
+                if members.len() as f32 > max_mean_width * diagonal {
+                    too_big = true;
+                }
             }
         }
-        if !touches_frame && members.len() < min_area {
+        let _ = too_big;
+        let diagonal = (((x1 - x0 + 1).pow(2) + (y1 - y0 + 1).pow(2)) as f32).sqrt();
+        let small = members.len() < min_area || members.len() as f32 <= max_mean_width * diagonal;
+        if !touches_frame && small {
             for &p in &members {
                 img[p as usize] = 1 - value;
             }
