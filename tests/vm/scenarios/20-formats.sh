@@ -42,4 +42,5 @@ for offered in YUYV GREY; do
   echo "$error" | grep -q "$offered" || fail "the MJPEG error does not list the offered format $offered: $error"
 done
 echo "$error" | grep -Eq 'MJPE?G' || fail "the MJPEG error does not name the wanted format: $error"
-pass "negotiated$done_cases at $fps fps (checked with G_FMT/G_PARM); MJPEG refused: ${error#honeycombd: }"
+# vivid offers some eighty formats: the start of the error is enough for the result line.
+pass "negotiated$done_cases at $fps fps (checked with G_FMT/G_PARM); MJPEG refused: $(echo "${error#honeycombd: }" | cut -c1-140)..."
