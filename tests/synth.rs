@@ -275,3 +275,37 @@ fn cli_writes_png_and_truth_for_each_seed() {
     );
     assert!(!dir.path().join("never").exists());
 }
+
+#[test]
+fn parallax_truth_is_on_the_top_edges_not_the_bottom_copy() {
+    let (img, t) = render("parallax", 1).unwrap();
+    let cam = &t.params["camera"];
+    let principal = [
+        cam["principal"][0].as_f64().unwrap(),
+        cam["principal"][1].as_f64().unwrap(),
+    ];
+    let shrink = cam["bottom_shrink"].as_f64().unwrap();
+    let half_diag = f64::from(t.width).hypot(f64::from(t.height)) / 2.0;
+    let (mut top, mut bottom, mut n) = (0.0, 0.0, 0);
+    for node in &t.nodes {
+        let (dx, dy) = (node.x - principal[0], node.y - principal[1]);
+        if dx.hypot(dy) < 0.8 * half_diag {
+            continue;
+        }
+        // The bottom edges are the top edges shrunk about the point below the camera.
+        let (gx, gy) = (
+            principal[0] + dx * (1.0 - shrink),
+            principal[1] + dy * (1.0 - shrink),
+        );
+        assert!(dx.hypot(dy) * shrink > 6.0, "parallax too small to test");
+        top += bilinear(&img, node.x, node.y);
+        bottom += bilinear(&img, gx, gy);
+        n += 1;
+    }
+    assert!(n > 20, "{n} corner nodes");
+    let (top, bottom) = (top / n as f64, bottom / n as f64);
+    assert!(
+        top > bottom + 50.0,
+        "top nodes {top:.0}, bottom-copy nodes {bottom:.0}"
+    );
+}

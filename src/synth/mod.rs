@@ -117,6 +117,10 @@ struct Params {
     /// Linear motion blur length (0: none) and direction.
     motion_px: f64,
     motion_deg: f64,
+    /// Spacing of a faint grid printed on the table (0: none), e.g. a cutting mat.
+    table_grid_px: f64,
+    /// Small bright chips and dust on the table, seen through the cells.
+    clutter: usize,
 }
 
 /// Ribbon direction near the image axes (as blocks are usually laid on the table) or any.
@@ -177,6 +181,8 @@ impl Params {
             top_texture: r.range(0.02, 0.08),
             motion_px: 0.0,
             motion_deg: r.range(0.0, 180.0),
+            table_grid_px: 0.0,
+            clutter: 0,
         }
     }
 
@@ -204,6 +210,12 @@ impl Params {
         } else {
             0.0
         };
+        p.table_grid_px = if r.chance(0.3) {
+            r.range(40.0, 120.0)
+        } else {
+            0.0
+        };
+        p.clutter = r.below(4);
     }
 
     fn for_preset(preset: &str, seed: u64) -> anyhow::Result<Params> {
@@ -502,7 +514,20 @@ fn draw(p: &Params, cam: &Camera, g: &Geometry, rng: &mut Rng) -> Vec<f32> {
         let amp = rng.range(3.0, 9.0) * if rng.chance(0.5) { 1.0 } else { -1.0 };
         layer.capsule(a, b, rng.range(0.6, 1.4), floor + amp as f32);
     }
+    for _ in 0..p.clutter {
+        let a = [rng.range(0.0, wf), rng.range(0.0, hf)];
+        let len = rng.range(0.0, 6.0);
+        let dir = rng.range(0.0, std::f64::consts::TAU);
+        let b = [a[0] + len * dir.cos(), a[1] + len * dir.sin()];
+        let value = floor + (top - floor) * rng.range(0.2, 0.5) as f32;
+        layer.capsule(a, b, rng.range(2.0, 6.0), value);
+    }
     layer.composite_onto(&mut canvas);
+    if p.table_grid_px > 0.0 {
+        let angle = rng.range(0.0, std::f64::consts::FRAC_PI_2);
+        let amplitude = rng.range(3.0, 8.0) as f32;
+        raster::grid_lines(&mut canvas, w, h, p.table_grid_px, angle, amplitude);
+    }
 
     // A wall is drawn when some of it can reach the frame.
     let visible = |a: [f64; 2], b: [f64; 2], reach: f64| {

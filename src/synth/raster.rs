@@ -172,6 +172,34 @@ fn tent_cdf(x: f64) -> f64 {
     }
 }
 
+/// Adds `amplitude` along two perpendicular families of 1 px lines, `spacing` apart and
+/// turned by `angle`, covering the whole canvas (a printed grid on the table).
+pub(crate) fn grid_lines(
+    data: &mut [f32],
+    width: usize,
+    height: usize,
+    spacing: f64,
+    angle: f64,
+    amplitude: f32,
+) {
+    let (s, c) = angle.sin_cos();
+    // Distance to the nearest line of a family through the origin, with normal (nx, ny).
+    let near = |v: f64| {
+        let t = v / spacing;
+        (t - t.round()).abs() * spacing
+    };
+    for y in 0..height {
+        for x in 0..width {
+            let (fx, fy) = (x as f64, y as f64);
+            let d = near(c * fx + s * fy).min(near(-s * fx + c * fy));
+            let cover = tent_cdf(0.5 - d) + tent_cdf(0.5 + d) - 1.0;
+            if cover > 0.0 {
+                data[y * width + x] += amplitude * cover as f32;
+            }
+        }
+    }
+}
+
 /// Smooth random values (zero mean, unit-ish spread) on a grid of `cell` pixels, interpolated
 /// with smoothstep weights: cheap low-frequency texture for light and background.
 pub(crate) fn value_noise(width: usize, height: usize, cell: f64, rng: &mut Rng) -> Vec<f32> {
