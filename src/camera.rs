@@ -512,6 +512,8 @@ struct Stream {
     first_frame_pending: bool,
     /// When the driver last had a buffer ready (or the stream started), to tell a stall.
     last_buffer_at: Instant,
+    /// The frame rate the driver runs at (the configured one when it does not say).
+    fps: f64,
 }
 
 struct Mapped {
@@ -550,12 +552,12 @@ impl Camera {
         match Stream::open(config, format) {
             Ok(stream) => {
                 log::info!(
-                    "camera {}: streaming {} {}x{} at {} fps with {} buffers",
+                    "camera {}: streaming {} {}x{} at {:.2} fps with {} buffers",
                     config.device.display(),
                     format,
                     config.width,
                     config.height,
-                    config.fps,
+                    stream.fps,
                     stream.buffers.len()
                 );
                 camera.stream = Some(stream);
@@ -633,7 +635,7 @@ impl Source for Camera {
             Ok(false) => {
                 // A slow rate is not a stall: wait at least three frame intervals.
                 let stall = Duration::from_millis(self.config.dequeue_timeout_ms)
-                    .max(Duration::from_millis(3000 / self.config.fps as u64));
+                    .max(Duration::from_secs_f64(3.0 / stream.fps.max(0.01)));
                 let quiet = stream.last_buffer_at.elapsed();
                 if quiet >= stall {
                     self.lose(&format!("no frame for {} ms", quiet.as_millis()));
@@ -809,8 +811,8 @@ impl Stream {
             PixelFormat::Mjpeg => 0,
         };
         let stride = (got.stride as usize).max(config.width as usize * bytes_per_pixel);
-        match device.set_params(&v4l::video::capture::Parameters::with_fps(config.fps)) {
-            Ok(params) if params.interval.numerator > 0 => {
+        let fps = match device.set_params(&v4l::video::capture::Parameters::with_fps(config.fps)) {
+            Ok(params) if params.interval.numerator > 0 && params.interval.denominator > 0 => {
                 let fps = params.interval.denominator as f64 / params.interval.numerator as f64;
                 if (fps - config.fps as f64).abs() > 0.5 {
                     log::warn!(
@@ -819,14 +821,18 @@ impl Stream {
                         config.fps
                     );
                 }
+                fps
             }
-            Ok(_) => {}
-            Err(e) => log::warn!(
-                "camera {}: cannot set {} fps: {e}",
-                path.display(),
-                config.fps
-            ),
-        }
+            Ok(_) => config.fps as f64,
+            Err(e) => {
+                log::warn!(
+                    "camera {}: cannot set {} fps: {e}",
+                    path.display(),
+                    config.fps
+                );
+                config.fps as f64
+            }
+        };
         let fd = device.handle().fd();
         apply_controls(fd, path, config)?;
         let mut stream = Stream {
@@ -837,6 +843,7 @@ impl Stream {
             unqueued: Vec::new(),
             first_frame_pending: true,
             last_buffer_at: Instant::now(),
+            fps,
         };
         stream
             .start(config.buffers)
