@@ -101,10 +101,13 @@ pub struct PaperParams {
     pub hough: HoughParams,
 }
 
+/// The defaults were picked on the shared dev set (`../shared/eval/dev`) by wall coverage:
+/// walls there are 1.5–4 px wide and 10–60 px long, so short segments and generous gaps
+/// cover most of what the union of skeletons offers.
 impl Default for PaperParams {
     fn default() -> Self {
         PaperParams {
-            level: 127,
+            level: 110,
             polarity: Polarity::Bright,
             hough: HoughParams::default(),
         }

@@ -38,9 +38,9 @@ impl Default for HoughParams {
         HoughParams {
             rho: 1.0,
             theta_deg: 1.0,
-            threshold: 15,
-            min_line_length: 10,
-            max_line_gap: 3,
+            threshold: 12,
+            min_line_length: 4,
+            max_line_gap: 6,
         }
     }
 }

@@ -177,17 +177,14 @@ fn shift_east(row: &[u64], i: usize, d: usize, outside: bool, last_mask: u64) ->
     }
 }
 
-/// One erosion (`erode`) or dilation with the 3×3 cross kernel, the skeleton's element.
-fn cross(src: &BitImage, out: &mut BitImage, erode: bool) {
-    let (w, h) = src.dimensions();
-    out.match_size(src);
-    if w == 0 || h == 0 {
-        return;
-    }
+/// One erosion (`erode`) or dilation with the 3×3 cross kernel, the skeleton's element, of
+/// rows `lo..=hi` only (the caller knows the other rows of `out` are background).
+fn cross_rows(src: &BitImage, out: &mut BitImage, erode: bool, lo: u32, hi: u32) {
+    let h = src.height();
     let wpr = src.words_per_row();
     let mask = src.last_word_mask();
     let edge = if erode { u64::MAX } else { 0 };
-    for y in 0..h {
+    for y in lo..=hi {
         let row = src.row(y);
         let above = (y > 0).then(|| src.row(y - 1));
         let below = (y + 1 < h).then(|| src.row(y + 1));
@@ -205,6 +202,14 @@ fn cross(src: &BitImage, out: &mut BitImage, erode: bool) {
         }
         dst[wpr - 1] &= mask;
     }
+}
+
+/// First and last row of `img` within `lo..=hi` that hold foreground.
+fn nonzero_rows(img: &BitImage, lo: u32, hi: u32) -> Option<(u32, u32)> {
+    let busy = |y: &u32| img.row(*y).iter().any(|&w| w != 0);
+    let first = (lo..=hi).find(busy)?;
+    let last = (first..=hi).rev().find(busy)?;
+    Some((first, last))
 }
 
 /// The morphological skeleton exactly as published (the classic OpenCV loop with a 3×3 cross
@@ -236,23 +241,53 @@ fn cross(src: &BitImage, out: &mut BitImage, erode: bool) {
 pub fn skeleton(src: &BitImage, out: &mut BitImage, s: &mut Morphology) {
     out.match_size(src);
     out.clear();
+    let (w, h) = src.dimensions();
+    if w == 0 || h == 0 {
+        return;
+    }
     s.work.copy_from(src);
-    while !s.work.is_empty() {
+    for buffer in [&mut s.eroded, &mut s.opened] {
+        buffer.match_size(src);
+        buffer.clear();
+    }
+    // Only the rows between the first and last foreground row of the current image take part,
+    // and that band shrinks with every erosion: a large bright blob (glare) keeps the loop
+    // going long after the walls are gone, but then only its own rows are worked on.
+    let Some((mut lo, mut hi)) = nonzero_rows(&s.work, 0, h - 1) else {
+        return;
+    };
+    let wpr = src.words_per_row();
+    loop {
         // open = dilate(erode(img)); the erosion is also the next current image.
-        cross(&s.work, &mut s.eroded, true);
-        cross(&s.eroded, &mut s.opened, false);
-        for ((sk, &img), &open) in out
-            .words_mut()
+        cross_rows(&s.work, &mut s.eroded, true, lo, hi);
+        cross_rows(
+            &s.eroded,
+            &mut s.opened,
+            false,
+            lo.saturating_sub(1),
+            (hi + 1).min(h - 1),
+        );
+        let band = lo as usize * wpr..(hi as usize + 1) * wpr;
+        for ((sk, &img), &open) in out.words_mut()[band.clone()]
             .iter_mut()
-            .zip(s.work.words())
-            .zip(s.opened.words())
+            .zip(&s.work.words()[band.clone()])
+            .zip(&s.opened.words()[band.clone()])
         {
             *sk |= img & !open;
         }
-        if s.eroded == s.work {
+        let Some((next_lo, next_hi)) = nonzero_rows(&s.eroded, lo, hi) else {
+            break;
+        };
+        if s.eroded.words()[band.clone()] == s.work.words()[band] {
             break;
         }
         std::mem::swap(&mut s.work, &mut s.eroded);
+        // The buffer that becomes the next erosion's output still holds this image's rows
+        // outside the new band; they must read as background from now on.
+        for y in (lo..next_lo).chain(next_hi + 1..=hi) {
+            s.eroded.row_mut(y).fill(0);
+        }
+        (lo, hi) = (next_lo, next_hi);
     }
 }
 
