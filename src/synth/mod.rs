@@ -121,6 +121,10 @@ struct Params {
     table_grid_px: f64,
     /// Small bright chips and dust on the table, seen through the cells.
     clutter: usize,
+    /// Dark glue seam between the two foils of a double wall: depth relative to the wall's
+    /// contrast (0: none) and width relative to the double wall's.
+    seam_depth: f64,
+    seam_width: f64,
 }
 
 /// Ribbon direction near the image axes (as blocks are usually laid on the table) or any.
@@ -183,6 +187,12 @@ impl Params {
             motion_deg: r.range(0.0, 180.0),
             table_grid_px: 0.0,
             clutter: 0,
+            seam_depth: if r.chance(0.4) {
+                r.range(0.3, 0.7)
+            } else {
+                0.0
+            },
+            seam_width: r.range(0.22, 0.35),
         }
     }
 
@@ -611,6 +621,27 @@ fn draw(p: &Params, cam: &Camera, g: &Geometry, rng: &mut Rng) -> Vec<f32> {
     }
     layer.modulate(&texture, p.top_texture as f32);
     layer.composite_onto(&mut canvas);
+
+    if p.seam_depth > 0.0 {
+        // The seam runs along the glued flat and opens out where the foils part at the nodes.
+        let width = p.wall_px * p.double_factor;
+        let seam = floor + (top - floor) * (1.0 - p.seam_depth) as f32;
+        for wall in walls.iter().filter(|w| w.double) {
+            let (qa, qb) = (g.plane[wall.a], g.plane[wall.b]);
+            let len = (qb[0] - qa[0]).hypot(qb[1] - qa[1]).max(1e-9);
+            let margin = (0.6 * width / len).min(0.45);
+            let pieces = (len / 12.0).ceil().max(1.0) as usize;
+            let at =
+                |t: f64| cam.project([qa[0] + t * (qb[0] - qa[0]), qa[1] + t * (qb[1] - qa[1])]);
+            let mut prev = at(margin);
+            for i in 1..=pieces {
+                let next = at(margin + (1.0 - 2.0 * margin) * i as f64 / pieces as f64);
+                layer.capsule(prev, next, width * p.seam_width, seam);
+                prev = next;
+            }
+        }
+        layer.composite_onto(&mut canvas);
+    }
     canvas
 }
 
