@@ -34,6 +34,9 @@ pub struct GraphParams {
     pub threshold_scale: f64,
     /// Lowest ridge height, in grey levels, that counts as a wall.
     pub min_contrast: f64,
+    /// The ridge threshold is at least this many times the frame's noise level (estimated from
+    /// neighbouring pixel differences), so sensor noise alone never makes walls.
+    pub noise_factor: f64,
     /// Holes in the binarised walls smaller than this many pixels are filled.
     pub max_hole_px: u32,
     /// Holes of any length whose mean width is at most this many pixels are filled (the dark
@@ -62,6 +65,7 @@ impl Default for GraphParams {
             ridge_radius_px: 4,
             threshold_scale: 1.0,
             min_contrast: 12.0,
+            noise_factor: 5.0,
             max_hole_px: 60,
             max_seam_width_px: 2.5,
             min_blob_px: 30,
@@ -79,6 +83,7 @@ impl GraphParams {
         check_range("ridge_radius_px", self.ridge_radius_px, 1, 20)?;
         check_range("threshold_scale", self.threshold_scale, 0.1, 10.0)?;
         check_range("min_contrast", self.min_contrast, 0.0, 255.0)?;
+        check_range("noise_factor", self.noise_factor, 0.0, 100.0)?;
         check_range("max_hole_px", self.max_hole_px, 0, 100_000)?;
         check_range("max_seam_width_px", self.max_seam_width_px, 0.0, 20.0)?;
         check_range("min_blob_px", self.min_blob_px, 0, 100_000)?;
@@ -167,7 +172,12 @@ impl Detect for GraphDetector {
         let bright = ridge::walls_are_bright(&self.smoothed, w, h, d);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         let otsu = ridge::otsu_nonzero(&self.response) as f64;
-        let level = (otsu * p.threshold_scale).max(p.min_contrast).min(255.0) as u8;
+        // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
+        let noise = ridge::noise_sigma(&self.smoothed, w, h);
+        let level = (otsu * p.threshold_scale)
+            .max(p.min_contrast)
+            .max(p.noise_factor * noise)
+            .min(255.0) as u8;
         self.binary.clear();
         self.binary
             .extend(self.response.iter().map(|&r| (r >= level) as u8));

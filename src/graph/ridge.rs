@@ -165,3 +165,32 @@ pub fn otsu_nonzero(values: &[u8]) -> u8 {
     }
     best_t
 }
+
+/// Robust noise level of an image: the standard deviation that the median absolute difference
+/// of horizontally adjacent pixels implies (walls' edges are a minority and do not move the
+/// median). Sampled on every fourth row.
+///
+/// ```
+/// use honeycombd::graph::ridge::noise_sigma;
+/// let flat = imageproc::gray_image!(7, 7, 7; 7, 7, 7);
+/// assert_eq!(noise_sigma(flat.as_raw(), 3, 2), 0.0);
+/// ```
+pub fn noise_sigma(src: &[u8], width: usize, height: usize) -> f64 {
+    let mut hist = [0u64; 256];
+    for y in (0..height).step_by(4) {
+        let row = &src[y * width..(y + 1) * width];
+        for pair in row.windows(2) {
+            hist[pair[0].abs_diff(pair[1]) as usize] += 1;
+        }
+    }
+    let total: u64 = hist.iter().sum();
+    let (mut seen, mut median) = (0u64, 0usize);
+    for (v, &c) in hist.iter().enumerate() {
+        seen += c;
+        if 2 * seen >= total {
+            median = v;
+            break;
+        }
+    }
+    1.4826 * median as f64 / std::f64::consts::SQRT_2
+}
