@@ -30,6 +30,7 @@ rm -rf "$work"
 mkdir -p "$work/opencv" "$work/opencv_stages" "$work/honeycombd_stages"
 frames=()
 for truth in "$truth_dir"/*.truth.json; do
+    [ -e "$truth" ] || { echo "compare_opencv: $truth_dir: no STEM.truth.json files" >&2; exit 2; }
     frames+=("${truth%.truth.json}.png")
 done
 
@@ -37,7 +38,7 @@ done
     --stages "$work/opencv_stages" "${frames[@]}" >"$work/opencv_timing.jsonl"
 "$bin" detect --recipe paper --stages "$work/honeycombd_stages" --json "$work/honeycombd.json" \
     "${frames[@]}"
-"$bin" bench --recipe paper --runs "$runs" --json "${frames[@]}" >"$work/honeycombd_timing.jsonl"
+"$bin" bench --recipe paper --runs "$runs" --pipeline-frames 0 --json "${frames[@]}" >"$work/honeycombd_timing.jsonl"
 "$bin" eval --truth-dir "$truth_dir" --detections "$work/opencv" --json >"$work/opencv_eval.json"
 "$bin" eval --truth-dir "$truth_dir" --recipe paper --json >"$work/honeycombd_eval.json"
 
@@ -49,7 +50,7 @@ work = sys.argv[1]
 def lines(name):
     with open(os.path.join(work, name)) as f:
         return [json.loads(l) for l in f if l.strip()]
-ours = {t["frame"]: t for t in lines("honeycombd_timing.jsonl") if "frame" in t}
+ours = {t["frame"]: t for t in lines("honeycombd_timing.jsonl") if "stages_ms" in t}
 theirs = {t["frame"]: t for t in lines("opencv_timing.jsonl")}
 ours_eval = json.load(open(os.path.join(work, "honeycombd_eval.json")))
 theirs_eval = json.load(open(os.path.join(work, "opencv_eval.json")))
