@@ -91,7 +91,17 @@ fn replay_of_each_bundled_recording_matches_detection_frame_by_frame() {
                 .map(|n| (n["x"].as_f64().unwrap(), n["y"].as_f64().unwrap()))
                 .collect();
             let want: Vec<(f64, f64)> = det.nodes.iter().map(|n| (n.x, n.y)).collect();
-            assert_eq!(nodes, want, "{} frame {seq}", dir.display());
+            assert_eq!(nodes.len(), want.len(), "{} frame {seq}", dir.display());
+            // JSON text carries the shortest decimal form; parsing it back may differ in the
+            // last bit, so positions are compared to well below any meaningful precision.
+            for (got, want) in nodes.iter().zip(&want) {
+                let off = (got.0 - want.0).hypot(got.1 - want.1);
+                assert!(
+                    off < 1e-9,
+                    "{} frame {seq}: {got:?} vs {want:?}",
+                    dir.display()
+                );
+            }
             assert!(!want.is_empty() || det.segments.is_empty());
         }
     }
