@@ -27,14 +27,14 @@ import numpy as np
 
 # Mirrors `PaperParams::default()` in src/recipe.rs and `HoughParams::default()` in
 # src/vision/hough.rs.
-LEVEL = 127
+LEVEL = 110
 # "bright": walls brighter than LEVEL are foreground (THRESH_BINARY); else THRESH_BINARY_INV.
 POLARITY = "bright"
 HOUGH_RHO = 1.0
 HOUGH_THETA_DEG = 1.0
-HOUGH_THRESHOLD = 15
-HOUGH_MIN_LINE_LENGTH = 10
-HOUGH_MAX_LINE_GAP = 3
+HOUGH_THRESHOLD = 12
+HOUGH_MIN_LINE_LENGTH = 4
+HOUGH_MAX_LINE_GAP = 6
 
 
 def skeleton(binary):
