@@ -40,8 +40,9 @@ pub fn smooth(src: &[u8], width: usize, height: usize, tmp: &mut Vec<u16>, out: 
 /// (bright walls) or its inverse (dark walls). Pixels closer than `d` to the border get zero.
 ///
 /// ```
+/// use imageproc::gray_image;
 /// use honeycombd::graph::ridge::ridge_response;
-/// let img = imageproc::gray_image!(
+/// let img = gray_image!(
 ///     10, 10, 90, 10, 10;
 ///     10, 10, 90, 10, 10;
 ///     10, 10, 90, 10, 10;
@@ -171,8 +172,9 @@ pub fn otsu_nonzero(values: &[u8]) -> u8 {
 /// median). Sampled on every fourth row.
 ///
 /// ```
+/// use imageproc::gray_image;
 /// use honeycombd::graph::ridge::noise_sigma;
-/// let flat = imageproc::gray_image!(7, 7, 7; 7, 7, 7);
+/// let flat = gray_image!(7, 7, 7; 7, 7, 7);
 /// assert_eq!(noise_sigma(flat.as_raw(), 3, 2), 0.0);
 /// ```
 pub fn noise_sigma(src: &[u8], width: usize, height: usize) -> f64 {

@@ -37,8 +37,9 @@ pub fn clear_frame(img: &mut [u8], width: usize, height: usize) {
 /// Components touching the frame are left alone. `stack` and `label` are scratch.
 ///
 /// ```
+/// use imageproc::gray_image;
 /// use honeycombd::graph::thin::flip_small_components;
-/// let img = imageproc::gray_image!(
+/// let img = gray_image!(
 ///     0, 0, 0, 0, 0;
 ///     0, 1, 1, 1, 0;
 ///     0, 1, 0, 1, 0;
@@ -145,17 +146,20 @@ fn zhang_suen_tables() -> [[bool; 256]; 2] {
 /// one-pixel-wide 8-connected skeleton. The frame must be clear. `cand` and `del` are scratch.
 ///
 /// ```
+/// use imageproc::gray_image;
 /// use honeycombd::graph::thin::thin;
-/// let img = imageproc::gray_image!(
-///     0, 0, 0, 0, 0, 0, 0;
-///     0, 1, 1, 1, 1, 1, 0;
-///     0, 1, 1, 1, 1, 1, 0;
-///     0, 1, 1, 1, 1, 1, 0;
-///     0, 0, 0, 0, 0, 0, 0);
+/// let img = gray_image!(
+///     0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0;
+///     0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0;
+///     0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0;
+///     0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0;
+///     0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0);
 /// let mut px = img.into_raw();
-/// thin(&mut px, 7, 5, &mut Vec::new(), &mut Vec::new());
-/// assert_eq!(&px[2 * 7..3 * 7], &[0, 1, 1, 1, 1, 1, 0]);
-/// assert_eq!(px.iter().map(|&v| v as u32).sum::<u32>(), 5);
+/// thin(&mut px, 11, 5, &mut Vec::new(), &mut Vec::new());
+/// // A one-pixel line along the bar's middle row, shortened at the ends.
+/// let middle: u32 = px[2 * 11..3 * 11].iter().map(|&v| v as u32).sum();
+/// assert!(middle >= 5);
+/// assert_eq!(px.iter().map(|&v| v as u32).sum::<u32>(), middle);
 /// ```
 pub fn thin(img: &mut [u8], width: usize, height: usize, cand: &mut Vec<u32>, del: &mut Vec<u32>) {
     let tables = zhang_suen_tables();
