@@ -175,13 +175,11 @@ fn dev_set_meets_the_targets() {
         );
         worst.push((stem.clone(), s));
     }
-    // Regression floors, below the targets (F1 0.995, RMS 0.5) where the recipe with
-    // default parameters does not reach them yet: large_cells_2's glued double walls need a
-    // larger ridge radius (which `tune` picks), defects_1 loses nodes around missing walls.
+    // Regression floors: defects_1 (nodes lost around missing walls) and the RMS of
+    // parallax_2 are still short of the targets (F1 0.995, RMS 0.5).
     for (stem, s) in &worst {
-        let floor = if stem == "large_cells_2" { 0.85 } else { 0.95 };
-        assert!(s.f1() >= floor, "{stem}: node F1 {:.4}", s.f1());
-        assert!(s.rms() <= 0.85, "{stem}: node RMS {:.3}", s.rms());
+        assert!(s.f1() >= 0.98, "{stem}: node F1 {:.4}", s.f1());
+        assert!(s.rms() <= 0.65, "{stem}: node RMS {:.3}", s.rms());
     }
     let clean = worst.iter().filter(|(stem, _)| stem.starts_with("clean"));
     for (stem, s) in clean {

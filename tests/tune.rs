@@ -29,7 +29,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
         eprintln!("shared dev set not found; skipped");
         return;
     };
-    // large_cells_2: defaults miss its glued double walls; clean_1: defaults already fine.
+    // large_cells_2: glued double walls with a seam; clean_1: an easy frame.
     for stem in ["large_cells_2", "clean_1"] {
         let img = image::open(dir.join(format!("{stem}.png")))
             .unwrap()

@@ -62,8 +62,8 @@ pub struct GraphParams {
 impl Default for GraphParams {
     fn default() -> Self {
         GraphParams {
-            ridge_radius_px: 4,
-            threshold_scale: 1.0,
+            ridge_radius_px: 5,
+            threshold_scale: 0.6,
             min_contrast: 12.0,
             noise_factor: 5.0,
             max_hole_px: 60,
