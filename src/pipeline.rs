@@ -263,8 +263,14 @@ impl Pipeline {
         let workers = config.worker_count();
         let (frame_tx, frame_rx) = bounded::<Queued>(config.queue);
         let (outcome_tx, outcome_rx) = unbounded::<Outcome>();
-        // Buffers come back from the sinks; a few more than the frames that can be in flight.
-        let (pool_tx, pool_rx) = bounded::<GrayImage>(workers + config.queue + 2);
+        // A fixed set of grey buffers circulates between workers and sinks, and a worker waits
+        // for one before decoding. So a sink that blocks (a full pipe, a slow disk) stalls
+        // the workers, the queue fills and capture drops frames: memory stays bounded.
+        let buffers = 2 * workers + 2;
+        let (pool_tx, pool_rx) = bounded::<GrayImage>(buffers);
+        for _ in 0..buffers {
+            pool_tx.send(GrayImage::new(0, 0))?;
+        }
         let shared = Arc::new(Shared::default());
 
         let mut detectors = Vec::with_capacity(workers);
@@ -284,12 +290,15 @@ impl Pipeline {
 
         let mut worker_threads = Vec::with_capacity(workers);
         for (i, mut detector) in detectors.into_iter().enumerate() {
-            let (frame_rx, outcome_tx, pool_rx) =
-                (frame_rx.clone(), outcome_tx.clone(), pool_rx.clone());
+            let (frame_rx, outcome_tx) = (frame_rx.clone(), outcome_tx.clone());
+            let (pool_tx, pool_rx) = (pool_tx.clone(), pool_rx.clone());
             worker_threads.push(thread::Builder::new().name(format!("worker-{i}")).spawn(
                 move || {
-                    for queued in frame_rx.iter() {
-                        let outcome = work(&mut *detector, queued, &pool_rx, hooks);
+                    // Take a buffer before a frame: while the sinks hold every buffer, frames
+                    // stay in the queue, where capture can still drop the oldest.
+                    while let Ok(gray) = pool_rx.recv() {
+                        let Ok(queued) = frame_rx.recv() else { break };
+                        let outcome = work(&mut *detector, queued, gray, &pool_tx, hooks);
                         if outcome_tx.send(outcome).is_err() {
                             break;
                         }
@@ -513,13 +522,14 @@ fn capture_loop(
 fn work(
     detector: &mut dyn Detect,
     queued: Queued,
-    pool: &Receiver<GrayImage>,
+    mut gray: GrayImage,
+    pool: &Sender<GrayImage>,
     hooks: TestHooks,
 ) -> Outcome {
     let queue_wait_ms = queued.entered.elapsed().as_secs_f64() * 1e3;
-    let mut gray = pool.try_recv().unwrap_or_else(|_| GrayImage::new(0, 0));
     let t = Instant::now();
     if let Err(e) = queued.frame.to_gray_into(&mut gray) {
+        let _ = pool.try_send(gray);
         return Outcome::Gone {
             order: queued.order,
             bad: Some(format!("frame {}: {e}", queued.frame.seq)),

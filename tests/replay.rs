@@ -196,9 +196,11 @@ fn slow_workers_drop_frames_and_memory_stays_bounded() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // The first seconds fill the buffer pool and the allocator's per-thread arenas; after
+    // that the peak must stay put however many frames are dropped.
+    std::thread::sleep(Duration::from_millis(4000));
     let early = vm_hwm_kb(child.id());
-    std::thread::sleep(Duration::from_millis(2500));
+    std::thread::sleep(Duration::from_millis(4000));
     let late = vm_hwm_kb(child.id());
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let out = child.wait_with_output().unwrap();
@@ -243,21 +245,33 @@ fn sigterm_on_a_looping_replay_exits_0_within_2_s_with_the_last_result_flushed()
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut first = String::new();
-    stdout.read_line(&mut first).unwrap();
-    assert!(first.contains("\"seq\""), "{first}");
+    // Read on a thread, as a real consumer would: a daemon blocked on a full pipe could not
+    // flush and exit, and that would be the test's fault.
+    let (first_tx, first_rx) = std::sync::mpsc::channel();
+    let stdout = BufReader::new(child.stdout.take().unwrap());
+    let reader = std::thread::spawn(move || {
+        let mut lines = Vec::new();
+        for line in stdout.lines() {
+            let line = line.unwrap();
+            if lines.is_empty() {
+                first_tx.send(()).unwrap();
+            }
+            lines.push(line);
+        }
+        lines
+    });
+    first_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("a first result");
     let sent = Instant::now();
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let status = child.wait().unwrap();
-    assert!(
-        sent.elapsed() < Duration::from_secs(2),
-        "took {:?}",
-        sent.elapsed()
-    );
+    let took = sent.elapsed();
     assert!(status.success(), "{status}");
-    let rest: Vec<String> = stdout.lines().map(|l| l.unwrap()).collect();
-    for line in &rest {
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    let lines = reader.join().unwrap();
+    assert!(!lines.is_empty());
+    for line in &lines {
         let v: Value = serde_json::from_str(line).expect("every line whole");
         assert!(v["seq"].is_u64());
     }
