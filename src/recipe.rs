@@ -343,6 +343,8 @@ fn chain_kind(stages: &[Stage], mut kind: Kind, prefix: &str) -> Result<Kind, In
 pub struct Trace {
     /// Collect stage images (only when a user asked for them).
     pub collect_images: bool,
+    /// Collect stage times. Off in the daemon: naming each stage would allocate per frame.
+    pub collect_timings: bool,
     /// Stage images in the order they were made, with a file-name-safe stage name.
     pub images: Vec<(String, GrayImage)>,
     /// Milliseconds per stage, in order, excluding image decoding.
@@ -352,7 +354,10 @@ pub struct Trace {
 impl Trace {
     /// A trace that records only timings.
     pub fn timings_only() -> Trace {
-        Trace::default()
+        Trace {
+            collect_timings: true,
+            ..Trace::default()
+        }
     }
 
     pub fn wants_images(&self) -> bool {
@@ -368,6 +373,9 @@ impl Trace {
 
     /// Records how long a stage took.
     pub fn time(&mut self, stage: &str, started: std::time::Instant) {
+        if !self.collect_timings {
+            return;
+        }
         self.timings_ms
             .push((stage.to_string(), started.elapsed().as_secs_f64() * 1e3));
     }
@@ -638,6 +646,7 @@ mod tests {
         let mut det = StageDetector::new(&PaperParams::default().stages());
         let mut trace = Trace {
             collect_images: true,
+            collect_timings: true,
             ..Trace::default()
         };
         let d = det.detect(&gray, &mut trace);

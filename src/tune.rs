@@ -83,7 +83,7 @@ pub fn evaluate(frames: &[GrayImage], params: &GraphParams) -> Quality {
     let mut detector = GraphDetector::new(params);
     let mut total = Quality::default();
     for frame in frames {
-        let q = quality(&detector.detect(frame, &mut Trace::timings_only()));
+        let q = quality(&detector.detect(frame, &mut Trace::default()));
         total.good_nodes += q.good_nodes;
         total.bad_nodes += q.bad_nodes;
         total.score += q.score;

@@ -59,6 +59,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         };
         let mut trace = Trace {
             collect_images: args.stages.is_some(),
+            collect_timings: args.timings,
             ..Trace::default()
         };
         let started = Instant::now();

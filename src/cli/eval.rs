@@ -115,7 +115,7 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
             let detect = move |stem: &str| {
                 let path = truth_dir.join(format!("{stem}.png"));
                 let gray = read_gray(&path)?;
-                Ok(detector.detect(&gray, &mut Trace::timings_only()))
+                Ok(detector.detect(&gray, &mut Trace::default()))
             };
             (name, Box::new(detect))
         }
