@@ -46,6 +46,16 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run(_)) {
+        // The tools write results to stdout, often into `head` or `jq`: a reader that goes
+        // away ends them quietly, as it ends any Unix filter, instead of a panic in `println!`.
+        // The daemon keeps the ignored SIGPIPE that systemd gives services: a restarted
+        // journal must not kill it.
+        // SAFETY: called before any thread starts; SIG_DFL is a valid disposition.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let result = match cli.command {
         Command::Run(a) => cli::run::main(a),
         Command::Replay(a) => cli::replay::main(a),

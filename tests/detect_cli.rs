@@ -297,3 +297,24 @@ fn custom_recipe_from_config_runs() {
     let segments = json["segments"].as_array().unwrap();
     assert!(segments.len() >= 4 && segments.len() <= 12, "{segments:?}");
 }
+
+#[test]
+fn a_reader_that_goes_away_ends_the_tool_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let image = grid(dir.path(), "grid.png");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args(["detect", "--json", "-"])
+        .arg(&image)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Like `honeycombd detect ... | head -c 0`: the pipe's only reader closes before the write.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{stderr}");
+}
