@@ -9,6 +9,7 @@
 //! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
 //!    least-squares intersection of its walls.
 
+pub mod border;
 pub mod fit;
 pub mod ridge;
 pub mod skel;
@@ -171,6 +172,7 @@ impl Detect for GraphDetector {
         );
         let bright = ridge::walls_are_bright(&self.smoothed, w, h, d);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
+        border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
         let otsu = ridge::otsu_nonzero(&self.response) as f64;
         // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
         let noise = ridge::noise_sigma(&self.smoothed, w, h);
