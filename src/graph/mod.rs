@@ -102,6 +102,7 @@ pub struct GraphDetector {
     params: GraphParams,
     smooth_tmp: Vec<u16>,
     smoothed: Vec<u8>,
+    vote_rows: Vec<u8>,
     response: Vec<u8>,
     binary: Vec<u8>,
     stack: Vec<u32>,
@@ -123,6 +124,7 @@ impl GraphDetector {
             params: params.clone(),
             smooth_tmp: Vec::new(),
             smoothed: Vec::new(),
+            vote_rows: Vec::new(),
             response: Vec::new(),
             binary: Vec::new(),
             stack: Vec::new(),
@@ -170,7 +172,7 @@ impl Detect for GraphDetector {
             &mut self.smooth_tmp,
             &mut self.smoothed,
         );
-        let bright = ridge::walls_are_bright(&self.smoothed, w, h, d);
+        let bright = ridge::walls_are_bright(&self.smoothed, w, h, d, &mut self.vote_rows);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
         let otsu = ridge::otsu_nonzero(&self.response) as f64;
