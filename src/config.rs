@@ -138,8 +138,12 @@ mod tests {
     }
 
     #[test]
-    fn example_config_is_valid() {
+    fn example_config_is_valid_and_shows_the_recipe_defaults() {
         let text = include_str!("../config/honeycombd.toml");
-        Config::parse(text).unwrap();
+        let example = Config::parse(text).unwrap();
+        // The example is where users read what a recipe does by default.
+        let defaults = Config::default();
+        assert_eq!(example.recipe.graph, defaults.recipe.graph);
+        assert_eq!(example.recipe.paper, defaults.recipe.paper);
     }
 }

@@ -117,10 +117,18 @@ fn axes() -> Vec<(&'static str, Vec<f64>, Setter)> {
     ]
 }
 
+/// The least gain in score that counts as better. Near the optimum many settings find the
+/// same walls and their scores differ by a node or two that come and go with pixel noise;
+/// following such differences would move parameters for nothing (and on held-out frames it
+/// made nodes less precise, which the score does not see).
+fn significant_gain(q: &Quality) -> f64 {
+    (0.002 * q.good_nodes as f64).max(3.0)
+}
+
 /// Picks parameters for `frames`, starting from `base`: two rounds of coordinate descent, each
 /// parameter set to the value with the best total [`Quality`] while the others stay fixed.
-/// A change is kept only when it strictly improves the score, so `base` wins ties. Returns the
-/// chosen parameters and the steps tried.
+/// A change is kept only when it improves the score by a [`significant_gain`], so `base`
+/// wins ties and near-ties. Returns the chosen parameters and the steps tried.
 pub fn tune(frames: &[GrayImage], base: &GraphParams) -> (GraphParams, Vec<Step>) {
     let mut best = base.clone();
     let mut best_q = evaluate(frames, &best);
@@ -140,7 +148,7 @@ pub fn tune(frames: &[GrayImage], base: &GraphParams) -> (GraphParams, Vec<Step>
                     value: v,
                     quality: q,
                 });
-                if q.score > best_q.score {
+                if q.score > best_q.score + significant_gain(&best_q) {
                     best = cand;
                     best_q = q;
                     changed = true;
