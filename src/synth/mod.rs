@@ -106,6 +106,9 @@ struct Params {
     glare_amp: f64,
     glare_sigma: f64,
     glare_aspect: f64,
+    /// Shape of the glare's fall-off: 1 is a Gaussian, larger is a flatter top with a
+    /// sharper rim (a lamp's reflection on the foil edges).
+    glare_flatness: f64,
     psf_sigma: f64,
     noise_sigma: f64,
     shot: f64,
@@ -173,9 +176,15 @@ impl Params {
             illum_grad: r.range(0.05, 0.15),
             vignette: r.range(0.05, 0.2),
             illum_lowfreq: r.range(0.03, 0.08),
-            glare_amp: 0.0,
+            // Room light reflected by the block now and then, even on good frames.
+            glare_amp: if r.chance(0.35) {
+                r.range(30.0, 90.0)
+            } else {
+                0.0
+            },
             glare_sigma: r.range(0.07, 0.13),
-            glare_aspect: r.range(1.0, 1.5),
+            glare_aspect: r.range(1.0, 1.8),
+            glare_flatness: r.range(1.0, 3.0),
             psf_sigma: r.range(0.7, 0.9),
             noise_sigma: r.range(3.0, 5.0),
             shot: 0.25,
@@ -187,8 +196,9 @@ impl Params {
             motion_deg: r.range(0.0, 180.0),
             table_grid_px: 0.0,
             clutter: 0,
-            seam_depth: if r.chance(0.4) {
-                r.range(0.3, 0.7)
+            // Up to 1: the two foils show as separate lines with the floor between them.
+            seam_depth: if r.chance(0.6) {
+                r.range(0.3, 1.0)
             } else {
                 0.0
             },
@@ -241,6 +251,7 @@ impl Params {
                 p.parallax_corner_px = r.range(0.0, 0.8);
                 p.distortion = r.range(0.001, 0.002);
                 p.tilt = [0.0, 0.0];
+                p.glare_amp = 0.0;
                 p.illum_grad = r.range(0.0, 0.05);
                 p.vignette = r.range(0.0, 0.05);
                 p.illum_lowfreq = 0.01;
@@ -282,6 +293,10 @@ impl Params {
                 p.wall_px = r.range(3.0, 4.0);
                 p.psf_sigma = r.range(0.9, 1.2);
                 p.jpeg_quality = Some(r.range(88.0, 93.0) as u8);
+                // At this scale the glue seam of every double wall is resolved.
+                p.double_factor = r.range(2.0, 2.6);
+                p.seam_depth = r.range(0.6, 1.0);
+                p.seam_width = r.range(0.3, 0.45);
             }
             "hd" => {
                 p.width = 1920;
@@ -674,8 +689,8 @@ fn light_and_sensor(p: &Params, canvas: &mut [f32], rng: &mut Rng) {
             if p.glare_amp > 0.0 {
                 let (ex, ey) = (x as f64 - glare_at[0], y as f64 - glare_at[1]);
                 let (u, t) = (ca * ex + sa * ey, -sa * ex + ca * ey);
-                v += p.glare_amp
-                    * (-0.5 * (u * u / (sigma_a * sigma_a) + t * t / (sigma_b * sigma_b))).exp();
+                let q = u * u / (sigma_a * sigma_a) + t * t / (sigma_b * sigma_b);
+                v += p.glare_amp * (-0.5 * q.powf(p.glare_flatness)).exp();
             }
             canvas[i] = v as f32;
         }
