@@ -468,6 +468,11 @@ fn fps_text(interval: v4l::Fraction) -> String {
     }
 }
 
+/// The device is not there (no node, or its driver is gone): the reason, from `open(2)`.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Absent(String);
+
 /// Where a camera is in its life, as `state()` reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum State {
@@ -494,6 +499,8 @@ pub struct Camera {
     backoff: Duration,
     retry_at: Instant,
     failed_attempts: u32,
+    /// Why the last open attempt failed, so a repeat of the same failure is not logged again.
+    last_failure: String,
     /// Bad frames not yet reported (a drain can find several).
     pending_bad: std::collections::VecDeque<(u64, String)>,
 }
@@ -531,6 +538,19 @@ impl Camera {
     /// size or control not offered); a device that opens but fails to stream (busy, STREAMON
     /// error) starts out lost and is re-opened with back-off like any later failure.
     pub fn open(config: &CameraConfig) -> anyhow::Result<Camera> {
+        Camera::start(config, false)
+    }
+
+    /// Like [`Camera::open`], but a device that is not there yet (its node is missing, or its
+    /// driver is gone) is waited for with the same capped back-off as a re-open, instead of
+    /// being an error: the daemon may start before the camera's driver has loaded or while
+    /// the camera is unplugged. The wait is logged once; the caller keeps polling `next()`,
+    /// which returns [`Next::Idle`] within about a second.
+    pub fn open_waiting(config: &CameraConfig) -> anyhow::Result<Camera> {
+        Camera::start(config, true)
+    }
+
+    fn start(config: &CameraConfig, wait_for_device: bool) -> anyhow::Result<Camera> {
         config
             .validate()
             .map_err(|i| crate::input_error(format!("camera.{}: {}", i.key, i.reason)))?;
@@ -547,28 +567,59 @@ impl Camera {
             backoff: Duration::from_millis(config.reopen_min_ms),
             retry_at: Instant::now(),
             failed_attempts: 0,
+            last_failure: String::new(),
             pending_bad: Default::default(),
         };
         match Stream::open(config, format) {
-            Ok(stream) => {
-                log::info!(
-                    "camera {}: streaming {} {}x{} at {:.2} fps with {} buffers",
-                    config.device.display(),
-                    format,
-                    config.width,
-                    config.height,
-                    stream.fps,
-                    stream.buffers.len()
-                );
-                camera.stream = Some(stream);
-                camera.state = State::Streaming;
-            }
-            // A wrong config stays wrong: stop with its one line.
-            Err(e) if e.chain().any(|c| c.is::<crate::InputError>()) => return Err(e),
-            // The device exists but fails to start (busy, STREAMON error): retry as for a loss.
-            Err(e) => camera.lose(&format!("{e:#}")),
+            Ok(stream) => camera.streaming(stream),
+            Err(e) => match e.downcast::<Absent>() {
+                Ok(Absent(reason)) if wait_for_device => {
+                    camera.stream = None;
+                    camera.retry_at = Instant::now() + camera.backoff;
+                    log::warn!(
+                        "camera {}: not there yet ({reason}); waiting for it with back-off up to {} ms",
+                        config.device.display(),
+                        config.reopen_max_ms
+                    );
+                    // Re-open attempts log only a *different* failure.
+                    camera.last_failure = format!("cannot open: {reason}");
+                }
+                Ok(Absent(reason)) => {
+                    return Err(crate::input_error(format!(
+                        "{}: cannot open: {reason}",
+                        config.device.display()
+                    )))
+                }
+                // A wrong config stays wrong: stop with its one line.
+                Err(e) if e.chain().any(|c| c.is::<crate::InputError>()) => return Err(e),
+                // The device exists but fails to start (busy, STREAMON error): retry as for
+                // a loss.
+                Err(e) => camera.lose(&format!("{e:#}")),
+            },
         }
         Ok(camera)
+    }
+
+    /// Takes a freshly started stream into use and says so.
+    fn streaming(&mut self, stream: Stream) {
+        let again = if self.counters.reopens > 0 || self.failed_attempts > 0 {
+            format!(" after {} failed attempt(s)", self.failed_attempts)
+        } else {
+            String::new()
+        };
+        log::info!(
+            "camera {}: streaming {} {}x{} at {:.2} fps with {} buffers{again}",
+            self.config.device.display(),
+            self.format,
+            self.config.width,
+            self.config.height,
+            stream.fps,
+            stream.buffers.len()
+        );
+        self.stream = Some(stream);
+        self.state = State::Streaming;
+        self.failed_attempts = 0;
+        self.last_failure.clear();
     }
 
     /// Closes the device after a failure and schedules the first re-open attempt.
@@ -578,6 +629,7 @@ impl Camera {
         self.backoff = Duration::from_millis(self.config.reopen_min_ms);
         self.retry_at = Instant::now() + self.backoff;
         self.failed_attempts = 0;
+        self.last_failure.clear();
         log::warn!(
             "camera {}: lost ({reason}); re-opening with back-off up to {} ms",
             self.config.device.display(),
@@ -585,7 +637,9 @@ impl Camera {
         );
     }
 
-    /// One re-open attempt when it is due; sleeps (at most a second) when it is not.
+    /// One re-open attempt when it is due; sleeps (at most a second) when it is not. A failure
+    /// is logged only when its reason differs from the last one, so a camera that stays away
+    /// costs one line, however long it is gone.
     fn try_reopen(&mut self) {
         let now = Instant::now();
         if now < self.retry_at {
@@ -594,25 +648,32 @@ impl Camera {
         }
         match Stream::open(&self.config, self.format) {
             Ok(stream) => {
-                self.stream = Some(stream);
-                self.state = State::Streaming;
                 self.counters.reopens += 1;
-                log::info!(
-                    "camera {}: streaming again after {} failed attempt(s)",
-                    self.config.device.display(),
-                    self.failed_attempts
-                );
+                self.streaming(stream);
             }
             Err(e) => {
                 self.failed_attempts += 1;
                 self.backoff =
                     (self.backoff * 2).min(Duration::from_millis(self.config.reopen_max_ms));
                 self.retry_at = Instant::now() + self.backoff;
-                log::debug!(
-                    "camera {}: re-open failed ({e:#}), next try in {} ms",
-                    self.config.device.display(),
-                    self.backoff.as_millis()
-                );
+                let reason = match e.downcast_ref::<Absent>() {
+                    Some(Absent(reason)) => format!("cannot open: {reason}"),
+                    None => format!("{e:#}"),
+                };
+                if reason != self.last_failure {
+                    log::warn!(
+                        "camera {}: re-open failed ({reason}); retrying with back-off up to {} ms",
+                        self.config.device.display(),
+                        self.config.reopen_max_ms
+                    );
+                    self.last_failure = reason;
+                } else {
+                    log::debug!(
+                        "camera {}: re-open failed again, next try in {} ms",
+                        self.config.device.display(),
+                        self.backoff.as_millis()
+                    );
+                }
             }
         }
     }
@@ -739,8 +800,15 @@ impl Stream {
     /// Opens the device, negotiates, sets controls, maps and queues the buffers, streams on.
     fn open(config: &CameraConfig, format: PixelFormat) -> anyhow::Result<Stream> {
         let path = &config.device;
-        let device = v4l::Device::with_path(path)
-            .map_err(|e| crate::input_error(format!("{}: cannot open: {e}", path.display())))?;
+        let device = v4l::Device::with_path(path).map_err(|e| {
+            match e.raw_os_error() {
+                // No node, or a node whose driver or device has gone: it may come (back).
+                Some(libc::ENOENT | libc::ENODEV | libc::ENXIO) => {
+                    anyhow::Error::new(Absent(e.to_string()))
+                }
+                _ => crate::input_error(format!("{}: cannot open: {e}", path.display())),
+            }
+        })?;
         let caps = device.query_caps().map_err(|e| {
             crate::input_error(format!("{}: not a V4L2 device: {e}", path.display()))
         })?;

@@ -161,3 +161,74 @@ fn record_stores_frames_that_replay_decodes() {
     }
     assert_eq!(frames, 5);
 }
+
+/// User + system CPU time of a process so far, in clock ticks (1/100 s on Linux).
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // The fields after the command name, which is in parentheses and may hold spaces.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the whole line, 12 and 13 after the name.
+    fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap()
+}
+
+/// `honeycombd run` started before its camera exists (driver not loaded yet, camera
+/// unplugged) must not fail: it waits with the re-open back-off, logs one line per change of
+/// why it cannot open the device (not there; there but not a camera), does not spin, and
+/// SIGTERM still ends it with status 0 within 2 s. This needs no camera, so it always runs;
+/// the VM test `late-device` shows the same daemon streaming once vivid appears.
+#[test]
+fn run_waits_for_a_camera_that_is_not_there_yet_without_spinning() {
+    use std::io::Read;
+    let dir = tempfile::tempdir().unwrap();
+    let device = dir.path().join("video-late");
+    let config = dir.path().join("late.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[camera]\ndevice = \"{}\"\nreopen_min_ms = 50\nreopen_max_ms = 200\n\n[pipeline]\nstats_interval_s = 0.5\n",
+            device.display()
+        ),
+    )
+    .unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args(["run", "--config"])
+        .arg(&config)
+        .env("HONEYCOMBD_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let log = std::thread::spawn(move || {
+        let mut text = String::new();
+        stderr.read_to_string(&mut text).unwrap();
+        text
+    });
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "run exited while its camera was missing: {:?}",
+        child.wait_with_output()
+    );
+    let ticks = cpu_ticks(child.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(child.id()) - ticks;
+    // A busy retry loop burns 200 ticks in 2 s; sleeping between attempts costs next to none.
+    assert!(used <= 20, "{used} CPU ticks in 2 s while waiting");
+    // Something appears at the path, but it is no camera: a new reason, logged once.
+    std::fs::write(&device, b"not a camera").unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(child.try_wait().unwrap().is_none(), "run exited");
+    let sent = Instant::now();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().unwrap();
+    let took = sent.elapsed();
+    let log = log.join().unwrap();
+    assert_eq!(status.code(), Some(0), "{log}");
+    assert!(took < Duration::from_secs(2), "took {took:?}: {log}");
+    let count = |needle: &str| log.lines().filter(|l| l.contains(needle)).count();
+    assert_eq!(count("not there yet"), 1, "{log}");
+    assert_eq!(count("not a V4L2 device"), 1, "{log}");
+    assert!(count("camera reopening") >= 2, "statistics go on: {log}");
+    assert!(count("stopped:") == 1 && !log.contains("panicked"), "{log}");
+}

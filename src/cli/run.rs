@@ -18,7 +18,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     crate::logging::init(&config.logging);
     let notifier = crate::notify::Notifier::from_env()?;
     let stop = crate::daemon::stop_on_signal(notifier.clone())?;
-    let camera = crate::camera::Camera::open(&config.camera)?;
+    let camera = crate::camera::Camera::open_waiting(&config.camera)?;
     let sinks = crate::daemon::sinks_from_config(&config)?;
     crate::daemon::serve(&config, Box::new(camera), sinks, notifier, stop)?;
     Ok(())
