@@ -1,10 +1,14 @@
 //! `honeycombd record`: frames from a camera, stored in its own pixel format as a recording
 //! (see `recording.rs`) that `replay` reads back through the same decoding as live capture.
+//! SIGINT or SIGTERM ends a recording early but whole: the frame being written is finished,
+//! the index is synced and the exit status is 0.
 
 use crate::camera::Camera;
 use crate::recording::Writer;
 use crate::source::{Next, Source};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
@@ -12,7 +16,7 @@ pub struct Args {
     /// Camera device (overrides `camera.device` of the config).
     #[arg(long)]
     pub device: PathBuf,
-    /// Number of good frames to record.
+    /// Number of good frames to record (SIGINT/SIGTERM stops earlier, keeping what is recorded).
     #[arg(long)]
     pub frames: u32,
     /// Recording directory to create.
@@ -34,10 +38,16 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     crate::logging::init(&all.logging);
     let mut config = all.camera;
     config.device = args.device.clone();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+        .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
     let mut camera = Camera::open(&config)?;
     let mut writer = Writer::create(&args.out)?;
     let mut last_frame = Instant::now();
-    while writer.frames() < args.frames as u64 {
+    // `next()` returns within the dequeue timeout (at most a second), so a signal is seen
+    // in time to stop well within systemd's or a user's patience.
+    while writer.frames() < args.frames as u64 && !stop.load(Ordering::SeqCst) {
         match camera.next()? {
             Next::Frame(frame) => {
                 writer.write(&frame, None)?;
@@ -61,8 +71,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let frames = writer.frames();
     writer.finish()?;
     let c = camera.counters();
+    let stopped = if stop.load(Ordering::SeqCst) {
+        format!(", stopped by a signal before {}", args.frames)
+    } else {
+        String::new()
+    };
     eprintln!(
-        "recorded {frames} {} frames of {}x{} into {} ({} skipped as stale, {} bad)",
+        "recorded {frames} {} frames of {}x{} into {} ({} skipped as stale, {} bad{stopped})",
         config.format,
         config.width,
         config.height,
