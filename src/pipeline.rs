@@ -9,7 +9,7 @@
 
 use crate::config::{check_range, Invalid};
 use crate::detection::Detection;
-use crate::frame::RawFrame;
+use crate::frame::{Decoder, RawFrame};
 use crate::recipe::{Detect, Trace};
 use crate::source::{Next, Source, SourceCounters};
 use crossbeam_channel::{bounded, unbounded, Receiver, Sender, TryRecvError, TrySendError};
@@ -192,8 +192,12 @@ enum Outcome {
         decode_ms: f64,
         detect_ms: f64,
     },
-    /// No result will come for this order number; `bad` says why, or it was dropped.
-    Gone { order: u64, bad: Option<String> },
+    /// No result will come for this order number; `bad` (the frame's seq and why) says it
+    /// was rejected, otherwise it was dropped.
+    Gone {
+        order: u64,
+        bad: Option<(u64, String)>,
+    },
 }
 
 /// Counters the capture thread updates while the ordering thread reads them.
@@ -203,6 +207,65 @@ struct Shared {
     dropped: AtomicU64,
     bad: AtomicU64,
     source: Mutex<(SourceCounters, &'static str)>,
+    rejections: Mutex<Rejections>,
+}
+
+impl Shared {
+    /// Counts a rejected frame (from the source or the decoder) and logs it when it starts a
+    /// run of rejections; the rest of the run is summarised by [`Rejections::summary`].
+    fn reject(&self, seq: u64, reason: &str) {
+        self.bad.fetch_add(1, Ordering::Relaxed);
+        let mut r = self.rejections.lock().unwrap();
+        if r.since_summary == 0 && !r.rejecting {
+            log::warn!(
+                "frame {seq} rejected: {reason} (further rejections are counted and summarised)"
+            );
+        } else {
+            log::debug!("frame {seq} rejected: {reason}");
+        }
+        r.rejecting = true;
+        r.since_summary += 1;
+        r.last_reason.clear();
+        r.last_reason.push_str(reason);
+    }
+}
+
+/// The bad-frame log's state: a camera that sends corrupt frames may do so thirty times a
+/// second, so the log gets one line when rejections start, one summary per interval while
+/// they go on, and one line when they have stopped, never one line per frame. The counts
+/// themselves are in [`Stats::bad`] for the statistics line, STATUS and the sinks.
+#[derive(Default)]
+struct Rejections {
+    /// Some frame was rejected in this interval or the one before.
+    rejecting: bool,
+    since_summary: u64,
+    last_reason: String,
+}
+
+impl Rejections {
+    /// The interval's line, if there is one to say: how many were rejected and the last
+    /// reason, or that rejections have stopped.
+    fn summary(&mut self, seconds: f64, total: u64) -> Option<(log::Level, String)> {
+        let line = match (self.rejecting, self.since_summary) {
+            (false, _) => None,
+            (true, 0) => {
+                self.rejecting = false;
+                Some((
+                    log::Level::Info,
+                    format!("no frame rejected in the last {seconds:.0} s ({total} in all)"),
+                ))
+            }
+            (true, n) => Some((
+                log::Level::Warn,
+                format!(
+                    "{n} frames rejected in the last {seconds:.0} s ({total} in all), the last: {}",
+                    self.last_reason
+                ),
+            )),
+        };
+        self.since_summary = 0;
+        line
+    }
 }
 
 /// A ring of the last latencies of one stage: fixed size, so recording is allocation-free.
@@ -294,11 +357,13 @@ impl Pipeline {
             let (pool_tx, pool_rx) = (pool_tx.clone(), pool_rx.clone());
             worker_threads.push(thread::Builder::new().name(format!("worker-{i}")).spawn(
                 move || {
+                    let mut decoder = Decoder::new();
                     // Take a buffer before a frame: while the sinks hold every buffer, frames
                     // stay in the queue, where capture can still drop the oldest.
                     while let Ok(gray) = pool_rx.recv() {
                         let Ok(queued) = frame_rx.recv() else { break };
-                        let outcome = work(&mut *detector, queued, gray, &pool_tx, hooks);
+                        let outcome =
+                            work(&mut *detector, &mut decoder, queued, gray, &pool_tx, hooks);
                         if outcome_tx.send(outcome).is_err() {
                             break;
                         }
@@ -321,6 +386,21 @@ impl Pipeline {
         };
         let started = Instant::now();
         let mut interval_start = Instant::now();
+        // Rejections are summarised at the statistics interval, or every 10 s when there are
+        // no statistics lines, so they are never silent.
+        let rejection_interval = stats_interval.unwrap_or(Duration::from_secs(10));
+        let mut rejections_start = Instant::now();
+        let summarise_rejections = |since: Instant| {
+            let total = shared.bad.load(Ordering::Relaxed);
+            let line = shared
+                .rejections
+                .lock()
+                .unwrap()
+                .summary(since.elapsed().as_secs_f64(), total);
+            if let Some((level, line)) = line {
+                log::log!(level, "{line}");
+            }
+        };
         let (mut in_at_interval, mut out_at_interval) = (0u64, 0u64);
         let mut first_error: Option<anyhow::Error> = None;
 
@@ -355,11 +435,9 @@ impl Pipeline {
                         order.next += 1;
                         match outcome {
                             Outcome::Gone {
-                                bad: Some(reason), ..
-                            } => {
-                                shared.bad.fetch_add(1, Ordering::Relaxed);
-                                log::warn!("{reason}");
-                            }
+                                bad: Some((seq, reason)),
+                                ..
+                            } => shared.reject(seq, &reason),
                             Outcome::Gone { bad: None, .. } => {}
                             Outcome::Done {
                                 mut result,
@@ -415,6 +493,10 @@ impl Pipeline {
                     out_at_interval = stats.frames_out;
                 }
             }
+            if rejections_start.elapsed() >= rejection_interval {
+                summarise_rejections(rejections_start);
+                rejections_start = Instant::now();
+            }
         }
 
         let capture_result = capture
@@ -423,6 +505,9 @@ impl Pipeline {
         for w in worker_threads {
             w.join()
                 .map_err(|_| anyhow::anyhow!("detection worker panicked"))?;
+        }
+        if shared.rejections.lock().unwrap().since_summary > 0 {
+            summarise_rejections(rejections_start);
         }
         // Rates over the whole run for the final figures.
         refresh(&mut stats, &mut rings, started, (0, 0));
@@ -507,10 +592,7 @@ fn capture_loop(
                     }
                 }
             }
-            Next::Bad { seq, reason } => {
-                shared.bad.fetch_add(1, Ordering::Relaxed);
-                log::warn!("frame {seq} rejected: {reason}");
-            }
+            Next::Bad { seq, reason } => shared.reject(seq, &reason),
             Next::Idle => {}
             Next::End => break,
         }
@@ -521,6 +603,7 @@ fn capture_loop(
 
 fn work(
     detector: &mut dyn Detect,
+    decoder: &mut Decoder,
     queued: Queued,
     mut gray: GrayImage,
     pool: &Sender<GrayImage>,
@@ -528,11 +611,11 @@ fn work(
 ) -> Outcome {
     let queue_wait_ms = queued.entered.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    if let Err(e) = queued.frame.to_gray_into(&mut gray) {
+    if let Err(e) = decoder.decode(&queued.frame, &mut gray) {
         let _ = pool.try_send(gray);
         return Outcome::Gone {
             order: queued.order,
-            bad: Some(format!("frame {}: {e}", queued.frame.seq)),
+            bad: Some((queued.frame.seq, e.to_string())),
         };
     }
     let decode_ms = t.elapsed().as_secs_f64() * 1e3;

@@ -276,3 +276,63 @@ fn sigterm_on_a_looping_replay_exits_0_within_2_s_with_the_last_result_flushed()
         assert!(v["seq"].is_u64());
     }
 }
+
+/// A camera that sends corrupt frames may do so at its full rate: the log must get a line
+/// when rejections start and a summary, not one line per frame, while the count of every
+/// rejected frame reaches the final statistics and every good frame still comes out.
+#[test]
+fn a_run_of_corrupt_frames_is_logged_once_and_counted_whole() {
+    use honeycombd::frame::{encode, PixelFormat, RawFrame};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("rec");
+    let mut writer = honeycombd::recording::Writer::create(&dir).unwrap();
+    let gray =
+        image::GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 7 + y * 3) % 256) as u8]));
+    let jpeg = encode(&gray, PixelFormat::Mjpeg);
+    let corrupt = 5..35;
+    for seq in 0..40u64 {
+        let data = if corrupt.contains(&seq) {
+            jpeg[..jpeg.len() / 2].to_vec()
+        } else {
+            jpeg.clone()
+        };
+        let frame = RawFrame {
+            seq,
+            timestamp_us: seq * 33_333,
+            format: PixelFormat::Mjpeg,
+            width: 64,
+            height: 48,
+            data,
+        };
+        writer.write(&frame, None).unwrap();
+    }
+    writer.finish().unwrap();
+    let out = Command::new(BIN)
+        .args(["replay", dir.to_str().unwrap(), "--json", "-"])
+        .env("HONEYCOMBD_LOG", "info")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let seqs: Vec<u64> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["seq"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    let good: Vec<u64> = (0..40).filter(|s| !corrupt.contains(s)).collect();
+    assert_eq!(seqs, good);
+    let rejected_lines = stderr.lines().filter(|l| l.contains("rejected")).count();
+    assert!(
+        (1..=2).contains(&rejected_lines),
+        "{rejected_lines} lines about rejected frames for one run of 30:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("30 frames rejected"),
+        "the summary counts them all:\n{stderr}"
+    );
+    let last = stderr.lines().find(|l| l.contains("stopped:")).unwrap();
+    assert!(last.contains("bad 30"), "{last}");
+}
