@@ -183,6 +183,43 @@ impl log::Log for Logger {
     }
 }
 
+/// The one line `main` writes for an error that ends the process: `honeycombd: ` and the
+/// error with its whole cause chain, line breaks escaped as in [`format_line`]. In journal
+/// style it carries the error priority `<3>` like the log's own error lines, so journald
+/// files it as an error; at a terminal it reads like any Unix tool's error. Scripts that look
+/// for it match `honeycombd: ` after an optional `<3>`.
+///
+/// ```
+/// use honeycombd::logging::{fatal_line, Style};
+/// assert_eq!(
+///     fatal_line(Style::Journal, "cam.toml: camera.fps: out of range"),
+///     "<3>honeycombd: cam.toml: camera.fps: out of range\n"
+/// );
+/// assert_eq!(fatal_line(Style::Terminal, "a\nb"), "honeycombd: a\\nb\n");
+/// ```
+pub fn fatal_line(style: Style, message: &str) -> String {
+    let mut out = String::new();
+    if style == Style::Journal {
+        let _ = write!(out, "<{}>", syslog_priority(log::Level::Error));
+    }
+    out.push_str("honeycombd: ");
+    let start = out.len();
+    out.push_str(message);
+    end_as_one_line(&mut out, start);
+    out
+}
+
+/// Escapes the line breaks of `out[start..]` as `\n` and ends the line: one event stays one
+/// journal entry with one priority.
+fn end_as_one_line(out: &mut String, start: usize) {
+    if out[start..].contains(['\n', '\r']) {
+        let escaped = out[start..].replace('\r', "").replace('\n', "\\n");
+        out.truncate(start);
+        out.push_str(&escaped);
+    }
+    out.push('\n');
+}
+
 /// The syslog priority journald reads from a `<N>` line prefix.
 pub fn syslog_priority(level: log::Level) -> u8 {
     match level {
@@ -270,12 +307,7 @@ pub fn format_line(
     }
     let start = out.len();
     let _ = write!(out, "{message}");
-    if out[start..].contains(['\n', '\r']) {
-        let escaped = out[start..].replace('\r', "").replace('\n', "\\n");
-        out.truncate(start);
-        out.push_str(&escaped);
-    }
-    out.push('\n');
+    end_as_one_line(out, start);
 }
 
 #[cfg(test)]

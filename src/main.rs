@@ -73,7 +73,11 @@ fn main() {
     };
     if let Err(err) = result {
         // One line, whatever the depth of the cause chain: the journal and the operator read it.
-        eprintln!("honeycombd: {err:#}");
+        let style = honeycombd::logging::Style::detect();
+        eprint!(
+            "{}",
+            honeycombd::logging::fatal_line(style, &format!("{err:#}"))
+        );
         let bad_input = err
             .chain()
             .any(|cause| cause.downcast_ref::<honeycombd::InputError>().is_some());

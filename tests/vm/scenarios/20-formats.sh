@@ -36,11 +36,12 @@ start mjpeg honeycombd run --config "$T/mjpeg.toml"
 wait_for 10 test -e "$T/mjpeg.rc" || fail "with format MJPEG (not offered by vivid) the daemon did not exit within 10 s"
 cat "$T/mjpeg.out"
 [ "$(exit_status mjpeg)" != 0 ] || fail "with format MJPEG the daemon exited with status 0"
-error="$(grep '^honeycombd: ' "$T/mjpeg.out")"
+# The fatal line: `honeycombd: ` after the journal's error priority `<3>` (stderr is a file).
+error="$(grep -E '^(<3>)?honeycombd: ' "$T/mjpeg.out")"
 [ "$(echo "$error" | grep -c .)" = 1 ] || fail "with format MJPEG there is not exactly one error line: $(log_tail mjpeg)"
 for offered in YUYV GREY; do
   echo "$error" | grep -q "$offered" || fail "the MJPEG error does not list the offered format $offered: $error"
 done
 echo "$error" | grep -Eq 'MJPE?G' || fail "the MJPEG error does not name the wanted format: $error"
 # vivid offers some eighty formats: the start of the error is enough for the result line.
-pass "negotiated$done_cases at $fps fps (checked with G_FMT/G_PARM); MJPEG refused: $(echo "${error#honeycombd: }" | cut -c1-140)..."
+pass "negotiated$done_cases at $fps fps (checked with G_FMT/G_PARM); MJPEG refused: $(echo "${error#*honeycombd: }" | cut -c1-140)..."
