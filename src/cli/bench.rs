@@ -1,18 +1,19 @@
 //! `honeycombd bench`: time per frame of each recipe stage and of whole recipes, on one
-//! thread, as median and p95 over many runs; then frames/s, drops and capture-to-sink latency
-//! of the daemon's [`crate::pipeline`] replaying the largest frame at camera rate with 1 and N
-//! workers; and the process's peak RSS. Figures are printed, never asserted: run it from a
-//! release build.
+//! thread, as median and p95 over many runs; then the daemon's [`crate::pipeline`] replaying
+//! each frame as a recording in camera formats (YUYV and MJPEG, so decoding is in the path)
+//! with 1 and N workers: frames/s, drops, capture-to-sink latency, CPU per frame and resident
+//! memory sampled during the run; and an overhead run that detects nothing, which leaves the
+//! pipeline's own cost. Figures are printed, never asserted: run it from a release build.
 
 use crate::config::Config;
 use crate::frame::{PixelFormat, RawFrame};
 use crate::pipeline::{Pipeline, Stats};
-use crate::recipe::Trace;
+use crate::recipe::{Detect, Trace};
 use crate::source::{Next, Source, SourceCounters};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -27,21 +28,40 @@ pub struct Args {
     /// Timed runs per frame and recipe (after two untimed warm-up runs).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..))]
     pub runs: u32,
-    /// Frames replayed through the pipeline per worker count (0 skips the pipeline).
-    #[arg(long, default_value_t = 600)]
+    /// Frames replayed through the pipeline per frame size, camera format and worker count
+    /// (0 skips the pipeline). `--pipeline-frames 100000` is the long run that shows whether
+    /// resident memory grows.
+    #[arg(long, default_value_t = 300)]
     pub pipeline_frames: u64,
-    /// Rate at which the replay offers frames, frames/s, like a camera.
+    /// Rate at which the replay offers frames, frames/s, like a camera; 0 offers them as fast
+    /// as the workers take them (throughput, nothing dropped).
     #[arg(long, default_value_t = 60.0)]
     pub pipeline_fps: f64,
     /// Worker counts to replay with.
     #[arg(long, value_delimiter = ',', default_values_t = [1, 2])]
     pub workers: Vec<usize>,
+    /// Camera pixel formats the replayed recordings are stored in (decoding is in the path).
+    #[arg(long, value_delimiter = ',', default_values = ["YUYV", "MJPEG"], value_parser = parse_format)]
+    pub pipeline_formats: Vec<PixelFormat>,
+    /// Frames of the overhead run per size and format: one worker that detects nothing, so
+    /// what is left is reading, decoding, copies and channel hops (0 skips it).
+    #[arg(long, default_value_t = 300)]
+    pub overhead_frames: u64,
+    /// Only the pipeline runs, no per-stage timing: the process then holds little besides
+    /// the pipeline, so its memory figures are close to the daemon's.
+    #[arg(long)]
+    pub pipeline_only: bool,
     /// Config file; its `recipe.name` (default `graph`) runs in the pipeline.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Print one JSON object per frame and recipe instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_format(name: &str) -> Result<PixelFormat, String> {
+    PixelFormat::from_name(name)
+        .ok_or_else(|| format!("`{name}` is not one of GREY, YUYV, MJPEG, RGB24"))
 }
 
 /// Synthetic frames timed when none are given: 1280x960 and 1920x1080.
@@ -150,12 +170,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         eprintln!("honeycombd bench: this is a debug build; figures mean little (use --release)");
     }
     let config = Config::load_or_default(args.config.as_ref())?;
-    let mut detectors = Vec::new();
-    for name in &args.recipes {
-        detectors.push((
-            name.clone(),
-            crate::recipe::detector(&config.recipe, Some(name))?,
-        ));
+    if !(args.pipeline_fps >= 0.0 && args.pipeline_fps.is_finite()) {
+        return Err(crate::input_error(format!(
+            "--pipeline-fps {}: must be a rate of 0 (as fast as possible) or more",
+            args.pipeline_fps
+        )));
     }
     let mut frames = Vec::new();
     for path in &args.frames {
@@ -167,80 +186,95 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             frames.push((format!("synth:{preset}:1"), gray));
         }
     }
-    for (frame, gray) in &frames {
-        for (recipe, detector) in &mut detectors {
-            let (detection, stages_ms) = time_recipe(detector.as_mut(), gray, args.runs);
-            let timing = FrameTiming {
-                frame: frame.clone(),
-                recipe: recipe.clone(),
-                width: gray.width(),
-                height: gray.height(),
-                runs: args.runs,
-                segments: detection.segments.len(),
-                nodes: detection.nodes.len(),
-                edges: detection.edges.len(),
-                stages_ms,
-            };
-            if args.json {
-                println!("{}", json_line(&timing));
-            } else {
-                print!("{}", table(&timing));
+    if !args.pipeline_only {
+        let mut detectors = Vec::new();
+        for name in &args.recipes {
+            detectors.push((
+                name.clone(),
+                crate::recipe::detector(&config.recipe, Some(name))?,
+            ));
+        }
+        for (frame, gray) in &frames {
+            for (recipe, detector) in &mut detectors {
+                let (detection, stages_ms) = time_recipe(detector.as_mut(), gray, args.runs);
+                let timing = FrameTiming {
+                    frame: frame.clone(),
+                    recipe: recipe.clone(),
+                    width: gray.width(),
+                    height: gray.height(),
+                    runs: args.runs,
+                    segments: detection.segments.len(),
+                    nodes: detection.nodes.len(),
+                    edges: detection.edges.len(),
+                    stages_ms,
+                };
+                if args.json {
+                    println!("{}", json_line(&timing));
+                } else {
+                    print!("{}", table(&timing));
+                }
             }
         }
     }
-    let largest = frames
-        .iter()
-        .max_by_key(|(_, g)| g.width() as u64 * g.height() as u64);
-    if let (Some((frame, gray)), true) = (largest, args.pipeline_frames > 0) {
-        if !(args.pipeline_fps > 0.0 && args.pipeline_fps.is_finite()) {
-            return Err(crate::input_error(format!(
-                "--pipeline-fps {}: must be a positive rate",
-                args.pipeline_fps
-            )));
-        }
-        for &workers in &args.workers {
-            let replay = replay(
-                &config,
-                gray,
-                workers,
-                args.pipeline_frames,
-                args.pipeline_fps,
-            )?;
-            let line = PipelineFigures {
-                frame: frame.clone(),
-                recipe: config.recipe.name.clone(),
-                offered_fps: args.pipeline_fps,
-                workers,
-                frames_in: replay.stats.frames_in,
-                frames_out: replay.stats.frames_out,
-                dropped: replay.stats.dropped,
-                fps_out: replay.stats.frames_out as f64 / replay.seconds,
-                capture_to_sink_p50_ms: replay.stats.capture_to_sink_ms.p50,
-                capture_to_sink_p99_ms: replay.stats.capture_to_sink_ms.p99,
-                peak_rss_kb: peak_rss_kb(),
-            };
-            if args.json {
-                println!("{}", serde_json::to_string(&line)?);
-            } else {
-                println!(
-                    "pipeline {} ({}) recipe {}, {} workers, offered {:.0} frames/s: {} in, {} out, {} dropped, {:.1} frames/s out, capture-to-sink p50 {:.1} ms p99 {:.1} ms",
-                    line.frame,
-                    format_args!("{}x{}", gray.width(), gray.height()),
-                    line.recipe,
-                    workers,
-                    line.offered_fps,
-                    line.frames_in,
-                    line.frames_out,
-                    line.dropped,
-                    line.fps_out,
-                    line.capture_to_sink_p50_ms,
-                    line.capture_to_sink_p99_ms
-                );
+    if args.pipeline_frames > 0 {
+        // Each frame becomes a one-frame recording per camera format, so the replay reads
+        // the camera's bytes from a file and decodes them, as a live frame would be.
+        let scratch = tempfile_dir()?;
+        let mut recordings = Vec::new();
+        for (frame, gray) in &frames {
+            for &format in &args.pipeline_formats {
+                let dir = scratch.join(format!("{}-{}", recordings.len(), format.name()));
+                write_recording(&dir, gray, format)?;
+                recordings.push((frame.clone(), gray.width(), gray.height(), format, dir));
             }
         }
+        drop(frames);
+        let fps = (args.pipeline_fps > 0.0).then_some(args.pipeline_fps);
+        let runs = args
+            .workers
+            .iter()
+            .map(|&w| (Some(w), args.pipeline_frames))
+            .chain((args.overhead_frames > 0).then_some((None, args.overhead_frames)));
+        let runs: Vec<(Option<usize>, u64)> = runs.collect();
+        for (frame, width, height, format, dir) in &recordings {
+            for &(workers, count) in &runs {
+                let run = replay_recording(&config, dir, workers, count, fps)?;
+                let line = PipelineFigures {
+                    frame: frame.clone(),
+                    width: *width,
+                    height: *height,
+                    format: format.name(),
+                    recipe: match workers {
+                        Some(_) => config.recipe.name.clone(),
+                        None => "none".into(),
+                    },
+                    offered_fps: args.pipeline_fps,
+                    workers: workers.unwrap_or(1),
+                    frames_in: run.stats.frames_in,
+                    frames_out: run.stats.frames_out,
+                    dropped: run.stats.dropped,
+                    bad: run.stats.bad,
+                    fps_out: run.stats.frames_out as f64 / run.seconds,
+                    capture_to_sink_p50_ms: run.stats.capture_to_sink_ms.p50,
+                    capture_to_sink_p99_ms: run.stats.capture_to_sink_ms.p99,
+                    decode_p50_ms: run.stats.decode_ms.p50,
+                    cpu_ms_per_frame: run.cpu_seconds * 1e3 / run.stats.frames_in.max(1) as f64,
+                    rss_kb: run.rss,
+                };
+                if args.json {
+                    println!("{}", serde_json::to_string(&line)?);
+                } else {
+                    println!("{}", line.text());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&scratch);
     }
     match peak_rss_kb() {
-        Some(kb) if !args.json => println!("peak RSS: {:.1} MB", kb as f64 / 1024.0),
+        Some(kb) if !args.json => println!(
+            "peak RSS of the bench process: {:.1} MB",
+            kb as f64 / 1024.0
+        ),
         Some(kb) => println!("{{\"peak_rss_kb\":{kb}}}"),
         None => {}
     }
@@ -277,93 +311,243 @@ fn table(t: &FrameTiming) -> String {
 #[derive(Debug, Serialize)]
 pub struct PipelineFigures {
     pub frame: String,
+    pub width: u32,
+    pub height: u32,
+    /// The camera pixel format the frames were recorded in.
+    pub format: &'static str,
+    /// `none` for the overhead run: decode, copies and channel hops without detection.
     pub recipe: String,
+    /// Frames/s the replay offered, as a camera would; 0 means as fast as the workers take them.
     pub offered_fps: f64,
     pub workers: usize,
     pub frames_in: u64,
     pub frames_out: u64,
     pub dropped: u64,
+    pub bad: u64,
     /// Results delivered per second of the whole run.
     pub fps_out: f64,
     pub capture_to_sink_p50_ms: f64,
     pub capture_to_sink_p99_ms: f64,
-    /// Peak RSS of the process after this replay.
-    pub peak_rss_kb: Option<u64>,
+    pub decode_p50_ms: f64,
+    /// CPU time (every thread, user + system) per frame taken from the source: reading the
+    /// frame file, decoding, detection, channel hops, ordering.
+    pub cpu_ms_per_frame: f64,
+    pub rss_kb: RssFigures,
 }
 
-/// A replay's final statistics and its duration.
+impl PipelineFigures {
+    fn text(&self) -> String {
+        let offered = if self.offered_fps > 0.0 {
+            format!("offered {:.0} frames/s", self.offered_fps)
+        } else {
+            "as fast as possible".to_string()
+        };
+        let mb = |kb: u64| kb as f64 / 1024.0;
+        format!(
+            "pipeline {} {}x{} {} recipe {}, {} workers, {offered}: {} in, {} out, {} dropped, {} bad, {:.1} frames/s out, capture-to-sink p50 {:.1} ms p99 {:.1} ms, decode p50 {:.2} ms, CPU {:.2} ms/frame; RSS {:.1} MB after warm-up, {:.1} MB at the end (growth {:+.1} MB), peak {:.1} MB",
+            self.frame,
+            self.width,
+            self.height,
+            self.format,
+            self.recipe,
+            self.workers,
+            self.frames_in,
+            self.frames_out,
+            self.dropped,
+            self.bad,
+            self.fps_out,
+            self.capture_to_sink_p50_ms,
+            self.capture_to_sink_p99_ms,
+            self.decode_p50_ms,
+            self.cpu_ms_per_frame,
+            mb(self.rss_kb.after_warm_up),
+            mb(self.rss_kb.end),
+            mb(self.rss_kb.end) - mb(self.rss_kb.after_warm_up),
+            mb(self.rss_kb.peak),
+        )
+    }
+}
+
+/// Resident memory during one replay, kB, sampled every 100 ms.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RssFigures {
+    /// At a tenth of the run, once buffers, thread stacks and allocator arenas exist.
+    pub after_warm_up: u64,
+    /// The last sample.
+    pub end: u64,
+    /// The largest sample.
+    pub peak: u64,
+}
+
+/// A replay's final statistics, duration, CPU time and memory.
 pub struct Replay {
     pub stats: Stats,
     pub seconds: f64,
+    pub cpu_seconds: f64,
+    pub rss: RssFigures,
 }
 
-/// Runs the daemon's pipeline with `workers` workers and no sinks on `frames` copies of
-/// `gray`, offered as GREY frames at `fps` like a camera would.
-pub fn replay(
+/// A fresh directory under the system's temporary folder.
+fn tempfile_dir() -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("honeycombd-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", dir.display()))?;
+    Ok(dir)
+}
+
+/// A one-frame recording of `gray` encoded as a camera sending `format` would.
+fn write_recording(dir: &Path, gray: &image::GrayImage, format: PixelFormat) -> anyhow::Result<()> {
+    let mut writer = crate::recording::Writer::create(dir)?;
+    writer.write(
+        &RawFrame {
+            seq: 0,
+            timestamp_us: 0,
+            format,
+            width: gray.width(),
+            height: gray.height(),
+            data: crate::frame::encode(gray, format),
+        },
+        None,
+    )?;
+    writer.finish()
+}
+
+/// Resident set size of this process now, kB (`VmRSS`).
+fn rss_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// User + system CPU time of the whole process so far, seconds.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes one rusage struct, which is plain data.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
+
+/// Runs the daemon's pipeline, with no sinks, on `frames` frames of the looped recording in
+/// `dir`: offered at `fps` like a camera (dropping what the workers cannot take), or as fast
+/// as the workers take them when `fps` is `None`. `workers: None` runs one worker with no
+/// detection at all, which leaves the pipeline's own cost per frame.
+pub fn replay_recording(
     config: &Config,
-    gray: &image::GrayImage,
-    workers: usize,
+    dir: &Path,
+    workers: Option<usize>,
     frames: u64,
-    fps: f64,
+    fps: Option<f64>,
 ) -> anyhow::Result<Replay> {
     let recipe = config.recipe.clone();
     let mut pipeline_config = config.pipeline.clone();
-    pipeline_config.workers = workers;
+    pipeline_config.workers = workers.unwrap_or(1);
     // One interval for the whole run, so the final latency figures cover all of it.
     pipeline_config.stats_interval_s = 0.0;
+    let make_detector: Box<dyn Fn() -> anyhow::Result<Box<dyn Detect>> + Send + Sync> =
+        match workers {
+            Some(_) => Box::new(move || crate::recipe::detector(&recipe, None)),
+            None => Box::new(|| Ok(Box::new(NoDetection) as Box<dyn Detect>)),
+        };
     let pipeline = Pipeline {
         config: pipeline_config,
-        make_detector: Box::new(move || crate::recipe::detector(&recipe, None)),
+        make_detector,
         sinks: Vec::new(),
         observer: Box::new(()),
         hooks: Default::default(),
     };
-    let source = PacedSource {
-        frame: RawFrame {
-            seq: 0,
-            timestamp_us: 0,
-            format: PixelFormat::Grey,
-            width: gray.width(),
-            height: gray.height(),
-            data: gray.as_raw().clone(),
+    let replay = crate::recording::Replay::open(
+        dir,
+        crate::recording::ReplayOptions {
+            realtime: false,
+            looping: true,
         },
+    )?;
+    let source = Paced {
+        replay,
         left: frames,
-        period: Duration::from_secs_f64(1.0 / fps),
+        period: fps.map(|f| Duration::from_secs_f64(1.0 / f)),
         due: Instant::now(),
-        started: Instant::now(),
     };
-    let started = Instant::now();
-    let stats = pipeline.run(Box::new(source), Arc::new(AtomicBool::new(false)))?;
+    // Memory is sampled on a thread of its own while the pipeline runs.
+    let done = Arc::new(AtomicBool::new(false));
+    let sampler = {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let mut samples = Vec::new();
+            while !done.load(Ordering::Relaxed) {
+                samples.push(rss_kb());
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            samples.push(rss_kb());
+            samples
+        })
+    };
+    let (started, cpu_start) = (Instant::now(), cpu_seconds());
+    let result = pipeline.run(Box::new(source), Arc::new(AtomicBool::new(false)));
+    let (seconds, cpu) = (started.elapsed().as_secs_f64(), cpu_seconds() - cpu_start);
+    done.store(true, Ordering::Relaxed);
+    let samples = sampler
+        .join()
+        .map_err(|_| anyhow::anyhow!("the RSS sampler panicked"))?;
     Ok(Replay {
-        stats,
-        seconds: started.elapsed().as_secs_f64(),
+        stats: result?,
+        seconds,
+        cpu_seconds: cpu,
+        rss: RssFigures {
+            after_warm_up: samples[samples.len() / 10],
+            end: *samples.last().unwrap_or(&0),
+            peak: samples.iter().copied().max().unwrap_or(0),
+        },
     })
 }
 
-/// The same frame over and over at a fixed rate: a camera without the camera.
-struct PacedSource {
-    frame: RawFrame,
-    left: u64,
-    period: Duration,
-    due: Instant,
-    started: Instant,
+/// The detector of the overhead run: finds nothing, costs nothing.
+struct NoDetection;
+
+impl Detect for NoDetection {
+    fn detect(
+        &mut self,
+        gray: &image::GrayImage,
+        _trace: &mut Trace,
+    ) -> crate::detection::Detection {
+        crate::detection::Detection {
+            width: gray.width(),
+            height: gray.height(),
+            ..Default::default()
+        }
+    }
 }
 
-impl Source for PacedSource {
+/// A looped recording cut to a number of frames and, optionally, offered at a fixed rate like
+/// a camera: then it is live, and the pipeline drops what the workers cannot take.
+struct Paced {
+    replay: crate::recording::Replay,
+    left: u64,
+    period: Option<Duration>,
+    due: Instant,
+}
+
+impl Source for Paced {
     fn next(&mut self) -> anyhow::Result<Next> {
         if self.left == 0 {
             return Ok(Next::End);
         }
-        let now = Instant::now();
-        if self.due > now {
-            std::thread::sleep(self.due - now);
+        if let Some(period) = self.period {
+            let now = Instant::now();
+            if self.due > now {
+                std::thread::sleep(self.due - now);
+            }
+            self.due += period;
         }
-        self.due += self.period;
-        self.left -= 1;
-        let mut frame = self.frame.clone();
-        self.frame.seq += 1;
-        frame.timestamp_us = self.started.elapsed().as_micros() as u64;
-        Ok(Next::Frame(frame))
+        let next = self.replay.next()?;
+        if matches!(next, Next::Frame(_) | Next::Bad { .. }) {
+            self.left -= 1;
+        }
+        Ok(next)
     }
 
     fn state(&self) -> &'static str {
@@ -371,6 +555,10 @@ impl Source for PacedSource {
     }
 
     fn counters(&self) -> SourceCounters {
-        SourceCounters::default()
+        self.replay.counters()
+    }
+
+    fn is_live(&self) -> bool {
+        self.period.is_some()
     }
 }
