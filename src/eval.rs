@@ -60,9 +60,12 @@ pub struct ImageScore {
     pub nodes_false: usize,
     /// Unmatched detected nodes within r of the margin: counted neither way.
     pub nodes_border_ignored: usize,
-    /// Distances of the matched pairs, pixels, in no particular order.
+    /// Distances of the matched pairs, pixels, in no particular order (left out of reports:
+    /// RMS and p95 say it).
+    #[serde(skip)]
     pub matched_distances_px: Vec<f64>,
     /// Whether the recipe emitted any edge (edge metrics are reported only then).
+    #[serde(skip)]
     pub emits_edges: bool,
     pub edges_truth: usize,
     pub edges_detected: usize,

@@ -29,51 +29,13 @@ pub struct Args {
     pub json: bool,
 }
 
-/// One image's scores in the JSON report.
+/// One image's scores in the JSON report: the ratios and the counts behind them.
 #[derive(Debug, Serialize)]
 pub struct ImageReport {
     pub stem: String,
     #[serde(flatten)]
     pub metrics: Metrics,
-    pub counts: Counts,
-}
-
-/// The counts behind the ratios (the matched distances are left out: RMS and p95 say it).
-#[derive(Debug, Serialize)]
-pub struct Counts {
-    pub nodes_truth: usize,
-    pub nodes_detected: usize,
-    pub nodes_matched: usize,
-    pub nodes_false: usize,
-    pub nodes_border_ignored: usize,
-    pub edges_truth: usize,
-    pub edges_detected: usize,
-    pub edges_correct: usize,
-    pub edges_border_ignored: usize,
-    pub walls_truth: usize,
-    pub walls_found: usize,
-    pub line_length_px: f64,
-    pub false_line_length_px: f64,
-}
-
-impl From<&ImageScore> for Counts {
-    fn from(s: &ImageScore) -> Counts {
-        Counts {
-            nodes_truth: s.nodes_truth,
-            nodes_detected: s.nodes_detected,
-            nodes_matched: s.nodes_matched,
-            nodes_false: s.nodes_false,
-            nodes_border_ignored: s.nodes_border_ignored,
-            edges_truth: s.edges_truth,
-            edges_detected: s.edges_detected,
-            edges_correct: s.edges_correct,
-            edges_border_ignored: s.edges_border_ignored,
-            walls_truth: s.walls_truth,
-            walls_found: s.walls_found,
-            line_length_px: s.line_length_px,
-            false_line_length_px: s.false_line_length_px,
-        }
-    }
+    pub counts: ImageScore,
 }
 
 /// The whole `--json` output.
@@ -167,7 +129,7 @@ fn image_report(stem: &str, score: &ImageScore) -> ImageReport {
     ImageReport {
         stem: stem.to_string(),
         metrics: score.metrics(),
-        counts: score.into(),
+        counts: score.clone(),
     }
 }
 
