@@ -4,7 +4,8 @@
 //!
 //! 1. [`ridge`]: automatic polarity, ridge response, threshold (survives uneven light, glare,
 //!    and ignores the wide wall faces and the faint bottom-edge lattice of a tall block);
-//! 2. [`thin`]: hole filling, speck removal, Zhang–Suen thinning;
+//! 2. [`thin`]: hole filling, speck removal; then Guo–Hall thinning
+//!    ([`crate::vision::thinning`]), all on bit-packed rows;
 //! 3. [`skel`]: skeleton graph with junction clusters, spur pruning, corner splitting;
 //! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
 //!    least-squares intersection of its walls.
@@ -18,6 +19,8 @@ pub mod thin;
 use crate::config::{check_range, Invalid};
 use crate::detection::{Detection, Edge, Node, Segment};
 use crate::recipe::{Detect, Trace};
+use crate::vision::binary::BitImage;
+use crate::vision::thinning::{self, Thinning};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -104,11 +107,9 @@ pub struct GraphDetector {
     smoothed: Vec<u8>,
     vote_rows: Vec<u8>,
     response: Vec<u8>,
-    binary: Vec<u8>,
-    stack: Vec<u32>,
-    seen: Vec<bool>,
-    cand: Vec<u32>,
-    del: Vec<u32>,
+    binary: BitImage,
+    components: thin::Components,
+    thinning: Thinning,
     topo: skel::Topology,
     lines: Vec<fit::WallLine>,
     keep: Vec<bool>,
@@ -126,11 +127,9 @@ impl GraphDetector {
             smoothed: Vec::new(),
             vote_rows: Vec::new(),
             response: Vec::new(),
-            binary: Vec::new(),
-            stack: Vec::new(),
-            seen: Vec::new(),
-            cand: Vec::new(),
-            del: Vec::new(),
+            binary: BitImage::default(),
+            components: thin::Components::new(),
+            thinning: Thinning::new(),
             topo: skel::Topology::default(),
             lines: Vec::new(),
             keep: Vec::new(),
@@ -140,15 +139,6 @@ impl GraphDetector {
             ids: Vec::new(),
         }
     }
-}
-
-fn binary_image(px: &[u8], width: usize, height: usize) -> GrayImage {
-    GrayImage::from_raw(
-        width as u32,
-        height as u32,
-        px.iter().map(|&v| v * 255).collect(),
-    )
-    .expect("buffer matches the size")
 }
 
 impl Detect for GraphDetector {
@@ -182,23 +172,21 @@ impl Detect for GraphDetector {
             .max(p.min_contrast)
             .max(p.noise_factor * noise)
             .min(255.0) as u8;
-        self.binary.clear();
-        self.binary
-            .extend(self.response.iter().map(|&r| (r >= level) as u8));
-        thin::clear_frame(&mut self.binary, w, h);
+        ridge::threshold_bits(&self.response, w, h, level, &mut self.binary);
+        thin::clear_frame(&mut self.binary);
         trace.time("binarise", started);
-        trace.image("binary", || binary_image(&self.binary, w, h));
+        trace.image("binary", || self.binary.to_gray());
 
         let started = Instant::now();
-        let (bin, stack, seen) = (&mut self.binary, &mut self.stack, &mut self.seen);
+        let (bin, components) = (&mut self.binary, &mut self.components);
         let seam = p.max_seam_width_px as f32;
-        thin::flip_components(bin, w, h, 0, p.max_hole_px as usize, seam, stack, seen);
-        thin::flip_small_components(bin, w, h, 1, p.min_blob_px as usize, stack, seen);
-        let foreground = bin.iter().filter(|&&v| v == 1).count();
-        thin::thin(bin, w, h, &mut self.cand, &mut self.del);
-        let skeleton = bin.iter().filter(|&&v| v == 1).count();
+        thin::flip_components(bin, false, p.max_hole_px as usize, seam, components);
+        thin::flip_small_components(bin, true, p.min_blob_px as usize, components);
+        let foreground = bin.count_ones();
+        thinning::thin_in_place(bin, &mut self.thinning);
+        let skeleton = bin.count_ones();
         trace.time("thin", started);
-        trace.image("skeleton", || binary_image(&self.binary, w, h));
+        trace.image("skeleton", || self.binary.to_gray());
 
         // Wall thickness of this frame: area over length of the wall pixels.
         let thickness = if skeleton > 0 {
@@ -213,7 +201,7 @@ impl Detect for GraphDetector {
             corner_tol: (p.corner_tol as f32 * thickness).max(1.5),
             gap_len: p.gap_len as f32 * thickness + 2.0,
         };
-        self.topo.build(&self.binary, w, h, &simplify);
+        self.topo.build(&self.binary, &simplify);
         trace.time("graph", started);
 
         let started = Instant::now();

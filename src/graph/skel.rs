@@ -3,7 +3,7 @@
 //! belong to one node, joins chains through nodes of degree two, and splits each chain at its
 //! corners so that every piece is one straight wall.
 
-use super::thin::{neighbour_offsets, pattern};
+use crate::vision::binary::{BitImage, BitIter};
 
 const NONE: u32 = u32::MAX;
 
@@ -64,6 +64,28 @@ pub struct Topology {
     width: usize,
 }
 
+/// Neighbour offsets of a pixel number in the order N, NE, E, SE, S, SW, W, NW.
+fn neighbour_offsets(stride: usize) -> [isize; 8] {
+    let w = stride as isize;
+    [-w, -w + 1, 1, w + 1, w, w - 1, -1, -w - 1]
+}
+
+#[inline]
+fn is_set(words: &[u64], p: usize) -> bool {
+    (words[p / 64] >> (p % 64)) & 1 == 1
+}
+
+/// The 8-neighbour pattern of pixel `p` as a byte, bit i = neighbour i of
+/// [`neighbour_offsets`].
+#[inline]
+fn pattern(words: &[u64], p: usize, offs: &[isize; 8]) -> u8 {
+    let mut m = 0u8;
+    for (i, &o) in offs.iter().enumerate() {
+        m |= (is_set(words, (p as isize + o) as usize) as u8) << i;
+    }
+    m
+}
+
 #[derive(Debug, Clone, Copy)]
 struct RawEdge {
     a: u32,
@@ -75,8 +97,9 @@ struct RawEdge {
 
 impl Topology {
     /// Builds the graph of a one-pixel skeleton (frame clear) and simplifies it.
-    pub fn build(&mut self, skel: &[u8], width: usize, height: usize, s: &Simplify) {
-        self.trace(skel, width, height);
+    pub fn build(&mut self, skel: &BitImage, s: &Simplify) {
+        let (width, height) = (skel.width() as usize, skel.height() as usize);
+        self.trace(skel);
         self.simplify(s);
         self.make_walls(s);
         self.bridge_gaps(s, width, height);
@@ -91,25 +114,33 @@ impl Topology {
         n
     }
 
-    fn trace(&mut self, skel: &[u8], width: usize, height: usize) {
-        let offs = neighbour_offsets(width);
-        self.width = width;
-        let n = width * height;
-        self.label.clear();
-        self.label.resize(n, NONE);
-        self.visited.clear();
-        self.visited.resize(n, false);
+    /// Traces the skeleton into junction clusters, ends and chains. Pixels are numbered
+    /// `y * stride + x` with the packed row's stride (a multiple of 64), so a pixel's bit is
+    /// bit `p % 64` of word `p / 64`. Only skeleton pixels are visited, and only their marks
+    /// are reset afterwards.
+    fn trace(&mut self, skel: &BitImage) {
+        let stride = skel.words_per_row() * 64;
+        let n = stride * skel.height() as usize;
+        self.width = stride;
+        if self.label.len() != n {
+            self.label.clear();
+            self.label.resize(n, NONE);
+            self.visited.clear();
+            self.visited.resize(n, false);
+        }
+        let offs = neighbour_offsets(stride);
+        let words = skel.words();
         self.node_sum.clear();
         self.node_pixels.clear();
         self.node_pixel_start.clear();
         self.chain.clear();
         self.edges.clear();
-        let count = |p: usize| pattern(skel, p, &offs).count_ones();
+        let count = |p: usize| pattern(words, p, &offs).count_ones();
         // Junction clusters: 8-connected groups of pixels with three or more neighbours.
-        for y in 1..height - 1 {
-            for x in 1..width - 1 {
-                let p = y * width + x;
-                if skel[p] == 0 || self.label[p] != NONE {
+        for (i, &word) in words.iter().enumerate() {
+            for b in BitIter(word) {
+                let p = i * 64 + b as usize;
+                if self.label[p] != NONE {
                     continue;
                 }
                 let c = count(p);
@@ -126,12 +157,12 @@ impl Topology {
                     while let Some(q) = self.stack.pop() {
                         let q = q as usize;
                         self.node_pixels.push(q as u32);
-                        sum[0] += (q % width) as f64;
-                        sum[1] += (q / width) as f64;
+                        sum[0] += (q % stride) as f64;
+                        sum[1] += (q / stride) as f64;
                         sum[2] += 1.0;
                         for &o in &offs {
                             let r = (q as isize + o) as usize;
-                            if skel[r] == 1 && self.label[r] == NONE && count(r) >= 3 {
+                            if is_set(words, r) && self.label[r] == NONE && count(r) >= 3 {
                                 self.label[r] = id;
                                 self.stack.push(r as u32);
                             }
@@ -140,7 +171,7 @@ impl Topology {
                 } else {
                     // An end (one neighbour) or an isolated pixel (none).
                     self.node_pixels.push(p as u32);
-                    sum = [x as f64, y as f64, 1.0];
+                    sum = [(p % stride) as f64, (p / stride) as f64, 1.0];
                 }
                 self.node_sum.push(sum);
             }
@@ -157,7 +188,7 @@ impl Topology {
                 let p = self.node_pixels[i] as usize;
                 for &o in &offs {
                     let q = (p as isize + o) as usize;
-                    if skel[q] == 0 {
+                    if !is_set(words, q) {
                         continue;
                     }
                     let lq = self.label[q];
@@ -187,7 +218,7 @@ impl Topology {
                     if self.visited[q] {
                         continue;
                     }
-                    self.trace_chain(skel, &offs, id, p, q);
+                    self.trace_chain(words, &offs, id, p, q);
                 }
             }
         }
@@ -196,9 +227,16 @@ impl Topology {
             x: (s[0] / s[2]) as f32,
             y: (s[1] / s[2]) as f32,
         }));
+        // Only skeleton pixels were marked: clear just those for the next frame.
+        for &p in &self.node_pixels {
+            self.label[p as usize] = NONE;
+        }
+        for &p in &self.chain {
+            self.visited[p as usize] = false;
+        }
     }
 
-    fn trace_chain(&mut self, skel: &[u8], offs: &[isize; 8], from: u32, p: usize, q: usize) {
+    fn trace_chain(&mut self, words: &[u64], offs: &[isize; 8], from: u32, p: usize, q: usize) {
         let start = self.chain.len();
         let (mut prev, mut cur) = (p, q);
         let end = loop {
@@ -210,7 +248,7 @@ impl Topology {
             // 4-neighbours first so a diagonal shortcut never skips a chain pixel.
             for &k in &[0usize, 2, 4, 6, 1, 3, 5, 7] {
                 let r = (cur as isize + offs[k]) as usize;
-                if r == prev || skel[r] == 0 {
+                if r == prev || !is_set(words, r) {
                     continue;
                 }
                 let lr = self.label[r];
@@ -233,7 +271,8 @@ impl Topology {
             cur = next;
         };
         if end == NONE {
-            // A chain that runs into itself without a node: not a wall.
+            // A chain that runs into itself without a node: not a wall. Its pixels stay in
+            // `chain` (unreferenced) so their marks are cleared with the others.
             return;
         }
         self.edges.push(RawEdge {
