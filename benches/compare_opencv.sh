@@ -3,10 +3,11 @@
 # frames, one thread each, and prints the time ratio honeycombd / OpenCV per stage and in
 # total, plus both programs' segment counts and wall coverage, scored by the same
 # `honeycombd eval` code, and compares every stage image before the Hough transform pixel
-# for pixel. Fails when the outputs are not comparable: a stage image differs, the total
-# segment count differs by more than 5 % or the total wall coverage by more than 3 points.
-# (Per frame, segment counts differ by a few percent: both Hough transforms visit the
-# pixels in random order, each with its own generator.)
+# for pixel, and the segments one by one. Fails when the outputs are not comparable: a
+# stage image differs, the total segment count differs by more than 5 % or the total wall
+# coverage by more than 3 points; and when the segments are not identical (honeycombd's
+# Hough transform visits the pixels with OpenCV's generator and seed and votes with its
+# float arithmetic, so it must return the very same segments in the same order).
 #
 #   benches/compare_opencv.sh [TRUTH_DIR] [RUNS]
 #
@@ -92,6 +93,21 @@ st = sum(t["segments"] for t in theirs.values())
 print(f"{'total':<24}{so:>14}{st:>12}{fmt(co):>15}{fmt(ct):>12}")
 if abs(so - st) > 0.05 * st:
     problems.append(f"total segment counts differ by more than 5% ({so} vs {st})")
+
+ours_segments = json.load(open(os.path.join(work, "honeycombd.json")))
+if isinstance(ours_segments, dict):
+    ours_segments = [ours_segments]
+def as_tuples(detection):
+    return [tuple(int(s[k]) for k in ("x1", "y1", "x2", "y2")) for s in detection["segments"]]
+identical = 0
+for frame, detection in zip(theirs, ours_segments):
+    stem = os.path.splitext(os.path.basename(frame))[0]
+    with open(os.path.join(work, "opencv", stem + ".json")) as f:
+        if as_tuples(json.load(f)) == as_tuples(detection):
+            identical += 1
+        else:
+            problems.append(f"{stem}: segments differ from OpenCV's")
+print(f"frames whose segments are identical to OpenCV's, in order: {identical} of {len(theirs)}")
 
 compared = differing = 0
 for theirs_png in sorted(glob.glob(os.path.join(work, "opencv_stages", "*.png"))):

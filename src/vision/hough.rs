@@ -1,13 +1,21 @@
 //! The progressive probabilistic Hough transform (Matas, Galambos & Kittler 2000) returning
-//! line segments, behaving like OpenCV's `HoughLinesP`: foreground pixels are visited in random
-//! order (a seeded PRNG, so results repeat), each votes in a (θ, ρ) accumulator; when a bin
-//! reaches the threshold the line through the pixel is walked both ways, bridging gaps of up to
-//! `max_line_gap` pixels, the walked pixels are taken out of the image (and, for a kept line,
-//! their votes out of the accumulator), and the segment is kept when it spans at least
-//! `min_line_length` pixels in x or y. Like OpenCV, a kept line removes the votes of all its
-//! pixels, also of those that had not voted yet, so a collinear piece beyond a gap larger
-//! than `max_line_gap` is often left without enough votes: faithful to the reference, on
-//! purpose.
+//! line segments, as OpenCV's `HoughLinesP`: foreground pixels are visited in random order,
+//! each votes in a (θ, ρ) accumulator; when a bin reaches the threshold the line through the
+//! pixel is walked both ways, bridging gaps of up to `max_line_gap` pixels, the walked pixels
+//! are taken out of the image (and, for a kept line, their votes out of the accumulator), and
+//! the segment is kept when it spans at least `min_line_length` pixels in x or y. Like
+//! OpenCV, a kept line removes the votes of all its pixels, also of those that had not voted
+//! yet, so a collinear piece beyond a gap larger than `max_line_gap` is often left without
+//! enough votes: faithful to the reference, on purpose.
+//!
+//! It goes further than the same algorithm: it visits the pixels in OpenCV's order (the
+//! same generator and seed) and votes and walks with OpenCV's `f32` trig table and rounding,
+//! so on the same image it returns the same segments in the same order
+//! (`benches/compare_opencv.sh` checks this on the dev frames). What differs is only how the
+//! work is laid out: each angle's row of the accumulator spans just the ρ the frame can
+//! reach, in 16-bit bins when they cannot overflow, so the accumulator of a 1920×1080 frame
+//! is 1 MB instead of OpenCV's 4.3 MB; a pixel's 180 bin indices are computed in one
+//! vectorised pass before its votes are scattered; and every buffer is reused across frames.
 //!
 //! imageproc only has the standard transform, which returns infinite lines.
 
@@ -56,37 +64,133 @@ impl HoughParams {
     }
 }
 
-/// Fixed-point shift of the walk (as in OpenCV) and of the integer trig tables.
+/// Fixed-point shift of the line walk, as in OpenCV.
 const SHIFT: u32 = 16;
+
+/// 1.5·2²³: adding it to an `f32` of magnitude below 2²² rounds it to an integer (ties to
+/// even, like OpenCV's `cvRound`) held in the low mantissa bits, so the rounding of a whole
+/// row of angles vectorises into plain adds.
+const ROUNDER: f32 = 12_582_912.0;
+/// Largest |ρ| in bins that [`ROUNDER`] rounds exactly.
+const ROUNDER_RANGE: f32 = 4_194_304.0;
 
 /// The transform with its reusable buffers: accumulator, pixel list, trig tables and mask.
 #[derive(Debug, Default, Clone)]
 pub struct Hough {
-    accumulator: Vec<i32>,
-    points: Vec<(u32, u32)>,
-    /// Per angle: (cos/ρ, sin/ρ) in `SHIFT` fixed point, and the float values for the walk.
-    trig: Vec<(i64, i64)>,
-    trig_f: Vec<(f64, f64)>,
+    /// Per angle: cos θ / ρ and sin θ / ρ as `f32`, as OpenCV's table holds them, so that
+    /// every pixel votes in the same bins as in OpenCV.
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// Per angle: where its row of ρ bins starts in the accumulator, minus its lowest ρ and
+    /// minus the bits of [`ROUNDER`], so a bin's index is the rounded sum's bits plus this.
+    row_offset: Vec<i32>,
+    /// Length of the accumulator: the bins of all rows (each spans only the ρ the frame's
+    /// pixels can reach), rounded up to a power of two.
+    bins_total: usize,
     table_for: Option<(u64, u64, u32, u32)>,
+    /// The accumulator in 16 bits when no bin can overflow them (the usual case: half the
+    /// memory traffic), else in 32 bits.
+    narrow: Vec<i16>,
+    wide: Vec<i32>,
+    /// The bin index of the current pixel at each angle, and the bins' counts after its vote.
+    pixel_bins: Vec<u32>,
+    counts16: Vec<i16>,
+    counts32: Vec<i32>,
+    points: Vec<(u32, u32)>,
     mask: BitImage,
 }
 
-/// A small, fast PRNG (SplitMix64) with a fixed seed, so that a frame always gives the same
-/// segments.
-struct SplitMix(u64);
+/// OpenCV's `cv::RNG` (multiply-with-carry), seeded as `HoughLinesP` seeds it, so that the
+/// pixels are visited in OpenCV's order and the segments come out the same.
+struct Mwc(u64);
 
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+impl Mwc {
+    fn next(&mut self) -> u32 {
+        self.0 = (self.0 as u32 as u64)
+            .wrapping_mul(4_164_903_690)
+            .wrapping_add(self.0 >> 32);
+        self.0 as u32
     }
 
-    /// Uniform in 0..n (n > 0) by multiply-shift.
+    /// Uniform in 0..n (n > 0), as `cv::RNG::uniform(0, n)`.
     fn below(&mut self, n: usize) -> usize {
-        (((self.next() >> 32) * n as u64) >> 32) as usize
+        (self.next() % n as u32) as usize
+    }
+}
+
+/// An accumulator bin: `i16` or `i32`.
+trait Bin: Copy + Ord + Default {
+    /// Adds a vote and returns the new count.
+    fn vote(&mut self) -> Self;
+    fn unvote(&mut self);
+    fn count(self) -> i32;
+}
+
+impl Bin for i16 {
+    #[inline]
+    fn vote(&mut self) -> i16 {
+        *self += 1;
+        *self
+    }
+    #[inline]
+    fn unvote(&mut self) {
+        *self -= 1;
+    }
+    #[inline]
+    fn count(self) -> i32 {
+        self as i32
+    }
+}
+
+impl Bin for i32 {
+    #[inline]
+    fn vote(&mut self) -> i32 {
+        *self += 1;
+        *self
+    }
+    #[inline]
+    fn unvote(&mut self) {
+        *self -= 1;
+    }
+    #[inline]
+    fn count(self) -> i32 {
+        self
+    }
+}
+
+// The accumulator's length is a power of two, so masking an index proves it in bounds (one
+// AND instead of a compare and branch per vote) without `unsafe`; valid indices are unchanged.
+
+/// Adds a vote in each of `bins` and writes the new counts, angle by angle, into `counts`;
+/// returns the angle of the first largest count when it reaches `threshold`.
+#[inline]
+fn vote<T: Bin>(acc: &mut [T], bins: &[u32], counts: &mut [T], threshold: i32) -> Option<usize> {
+    let mask = acc.len() - 1;
+    // Four at a time: the compiler keeps the loop overhead off each vote.
+    let mut quads = bins.chunks_exact(4);
+    let mut counts_quads = counts.chunks_exact_mut(4);
+    for (b, c) in (&mut quads).zip(&mut counts_quads) {
+        for i in 0..4 {
+            c[i] = acc[b[i] as usize & mask].vote();
+        }
+    }
+    for (&b, c) in quads.remainder().iter().zip(counts_quads.into_remainder()) {
+        *c = acc[b as usize & mask].vote();
+    }
+    // The counts are contiguous, so their maximum is a vectorised pass; the position of
+    // the first maximum (OpenCV's choice) is needed only when a line will be walked.
+    let most = counts.iter().copied().max().unwrap_or_default();
+    if most.count() < threshold {
+        return None;
+    }
+    counts.iter().position(|&c| c == most)
+}
+
+#[inline]
+fn unvote<T: Bin>(acc: &mut [T], bins: &[u32]) {
+    let mask = acc.len() - 1;
+    for &b in bins {
+        acc[b as usize & mask].unvote();
     }
 }
 
@@ -95,33 +199,80 @@ impl Hough {
         Hough::default()
     }
 
-    /// Sizes the accumulator (zeroed) and the trig tables; returns the number of ρ bins.
-    fn prepare(&mut self, width: u32, height: u32, p: &HoughParams) -> usize {
-        let theta = p.theta_deg.to_radians();
-        let numangle = ((std::f64::consts::PI / theta).round() as usize).max(1);
-        let numrho = (((width + height) as f64 * 2.0 + 1.0) / p.rho).round() as usize;
+    /// Builds the trig tables and the rows of the accumulator for this frame size (kept
+    /// while it does not change) and zeroes the accumulator. Returns false when the frame
+    /// is too large for the `f32` rounding.
+    fn prepare(&mut self, width: u32, height: u32, p: &HoughParams) -> bool {
         let key = (p.rho.to_bits(), p.theta_deg.to_bits(), width, height);
         if self.table_for != Some(key) {
-            let irho = 1.0 / p.rho;
-            self.trig_f = (0..numangle)
-                .map(|n| {
-                    let a = n as f64 * theta;
-                    (a.cos() * irho, a.sin() * irho)
-                })
-                .collect();
-            self.trig = self
-                .trig_f
-                .iter()
-                .map(|&(c, s)| {
-                    let scale = (1u64 << SHIFT) as f64;
-                    ((c * scale).round() as i64, (s * scale).round() as i64)
-                })
-                .collect();
+            // OpenCV takes ρ and θ as f32 and builds the table from them.
+            let irho = 1.0 / p.rho as f32;
+            let theta = p.theta_deg.to_radians() as f32;
+            let numangle =
+                ((std::f64::consts::PI / theta as f64).round_ties_even() as usize).max(1);
+            self.cos.clear();
+            self.sin.clear();
+            for n in 0..numangle {
+                let a = n as f64 * theta as f64;
+                self.cos.push((a.cos() * irho as f64) as f32);
+                self.sin.push((a.sin() * irho as f64) as f32);
+            }
+            // Rounding is monotonic, so each angle's extreme bins are at frame corners.
+            let (xm, ym) = ((width - 1) as f32, (height - 1) as f32);
+            let reach = (width + height) as f32 * irho;
+            if reach >= ROUNDER_RANGE {
+                self.table_for = None;
+                return false;
+            }
+            self.row_offset.clear();
+            let mut start = 0i64;
+            for (&c, &s) in self.cos.iter().zip(&self.sin) {
+                let rho_at = |x: f32, y: f32| (x * c + y * s + ROUNDER).to_bits() as i64;
+                let corners = [
+                    rho_at(0.0, 0.0),
+                    rho_at(xm, 0.0),
+                    rho_at(0.0, ym),
+                    rho_at(xm, ym),
+                ];
+                let (lo, hi) = (corners.iter().min().unwrap(), corners.iter().max().unwrap());
+                self.row_offset.push((start - lo) as i32);
+                start += hi - lo + 1;
+            }
+            if start > i32::MAX as i64 {
+                self.table_for = None;
+                return false;
+            }
+            self.bins_total = (start as usize).next_power_of_two();
             self.table_for = Some(key);
         }
-        self.accumulator.clear();
-        self.accumulator.resize(numangle * numrho, 0);
-        numrho
+        // A bin counts pixels within ρ of one line: per column (or row) at most
+        // ⌊ρ·√2⌋ + 2 of them, and each pixel votes and unvotes at most once.
+        let most = width.max(height) as f64 * ((p.rho * std::f64::consts::SQRT_2).floor() + 2.0);
+        self.narrow.clear();
+        self.wide.clear();
+        if most <= i16::MAX as f64 {
+            self.narrow.resize(self.bins_total, 0);
+        } else {
+            self.wide.resize(self.bins_total, 0);
+        }
+        true
+    }
+
+    /// Fills `pixel_bins` with the accumulator index of pixel (x, y)'s bin at each angle.
+    #[inline]
+    fn bins_of(&mut self, x: i32, y: i32) {
+        let (xf, yf) = (x as f32, y as f32);
+        for (((bin, &c), &s), &offset) in self
+            .pixel_bins
+            .iter_mut()
+            .zip(&self.cos)
+            .zip(&self.sin)
+            .zip(&self.row_offset)
+        {
+            // Same float expression as OpenCV's `cvRound(j * cos + i * sin)`.
+            let rounded = (xf * c + yf * s + ROUNDER).to_bits() as i32;
+            *bin = rounded.wrapping_add(offset) as u32;
+        }
     }
 
     /// Finds line segments among the foreground pixels of `img`, replacing the contents of
@@ -147,17 +298,26 @@ impl Hough {
         if width == 0 || height == 0 {
             return;
         }
-        let numrho = self.prepare(width, height, p);
-        let centre = ((numrho - 1) / 2) as i64;
-        let half = 1i64 << (SHIFT - 1);
+        if !self.prepare(width, height, p) {
+            log::warn!(
+                "hough: a {width}x{height} frame with rho {} is too large; no segments",
+                p.rho
+            );
+            return;
+        }
+        self.pixel_bins.resize(self.cos.len(), 0);
+        self.counts16.resize(self.cos.len(), 0);
+        self.counts32.resize(self.cos.len(), 0);
         self.mask.copy_from(img);
         self.points.clear();
         self.points.extend(img.ones());
-        let mut rng = SplitMix(0x5EED_0FC0_FFEE);
+        let mut rng = Mwc(u64::MAX);
         let threshold = p.threshold as i32;
-        let gap_limit = p.max_line_gap as i64;
-        let min_len = p.min_line_length as i64;
-        let (w, h) = (width as i64, height as i64);
+        let gap_limit = p.max_line_gap as i32;
+        let min_len = p.min_line_length as i32;
+        let (w, h) = (width as i32, height as i32);
+        let narrow = !self.narrow.is_empty();
+        let half = 1i32 << (SHIFT - 1);
 
         let mut count = self.points.len();
         while count > 0 {
@@ -169,46 +329,47 @@ impl Hough {
             if !self.mask.get(px, py) {
                 continue;
             }
-            let (x, y) = (px as i64, py as i64);
-            let mut best = threshold - 1;
-            let mut best_n = usize::MAX;
-            for (n, (row, &(c, s))) in self
-                .accumulator
-                .chunks_exact_mut(numrho)
-                .zip(&self.trig)
-                .enumerate()
-            {
-                let r = ((x * c + y * s + half) >> SHIFT) + centre;
-                let votes = &mut row[r as usize];
-                *votes += 1;
-                if *votes > best {
-                    best = *votes;
-                    best_n = n;
-                }
-            }
-            if best_n == usize::MAX {
+            let (x, y) = (px as i32, py as i32);
+            self.bins_of(x, y);
+            let strongest = if narrow {
+                vote(
+                    &mut self.narrow,
+                    &self.pixel_bins,
+                    &mut self.counts16,
+                    threshold,
+                )
+            } else {
+                vote(
+                    &mut self.wide,
+                    &self.pixel_bins,
+                    &mut self.counts32,
+                    threshold,
+                )
+            };
+            let Some(best) = strongest else {
                 continue;
-            }
+            };
 
-            // Walk along the line direction (−sin, cos) in fixed point, stepping one pixel in
-            // the dominant axis.
-            let (cos, sin) = self.trig_f[best_n];
-            let (a, b) = (-sin, cos);
+            // Walk along the line direction (−sin, cos), stepping one pixel along the major
+            // axis and a fixed-point fraction along the other, in OpenCV's float arithmetic.
+            let (a, b) = (-self.sin[best], self.cos[best]);
             let x_major = a.abs() > b.abs();
+            let one = (1i32 << SHIFT) as f32;
             let (x0, y0, dx0, dy0) = if x_major {
-                let dy = (b * (1i64 << SHIFT) as f64 / a.abs()).round() as i64;
+                let dy = (b * one / a.abs()).round_ties_even() as i32;
                 (x, (y << SHIFT) + half, if a > 0.0 { 1 } else { -1 }, dy)
             } else {
-                let dx = (a * (1i64 << SHIFT) as f64 / b.abs()).round() as i64;
+                let dx = (a * one / b.abs()).round_ties_even() as i32;
                 ((x << SHIFT) + half, y, dx, if b > 0.0 { 1 } else { -1 })
             };
-            let pixel = |fx: i64, fy: i64| {
+            let pixel = |fx: i32, fy: i32| {
                 if x_major {
                     (fx, fy >> SHIFT)
                 } else {
                     (fx >> SHIFT, fy)
                 }
             };
+            let inside = |(jx, iy): (i32, i32)| jx >= 0 && jx < w && iy >= 0 && iy < h;
             let mut ends = [(x, y); 2];
             for (k, end) in ends.iter_mut().enumerate() {
                 let (dx, dy) = if k == 0 { (dx0, dy0) } else { (-dx0, -dy0) };
@@ -216,7 +377,7 @@ impl Hough {
                 let mut gap = 0;
                 loop {
                     let (jx, iy) = pixel(fx, fy);
-                    if jx < 0 || jx >= w || iy < 0 || iy >= h {
+                    if !inside((jx, iy)) {
                         break;
                     }
                     if self.mask.get(jx as u32, iy as u32) {
@@ -241,16 +402,16 @@ impl Hough {
                 let (mut fx, mut fy) = (x0, y0);
                 loop {
                     let (jx, iy) = pixel(fx, fy);
-                    if jx < 0 || jx >= w || iy < 0 || iy >= h {
+                    if !inside((jx, iy)) {
                         break;
                     }
                     if self.mask.get(jx as u32, iy as u32) {
                         if good {
-                            for (row, &(c, s)) in
-                                self.accumulator.chunks_exact_mut(numrho).zip(&self.trig)
-                            {
-                                let r = ((jx * c + iy * s + half) >> SHIFT) + centre;
-                                row[r as usize] -= 1;
+                            self.bins_of(jx, iy);
+                            if narrow {
+                                unvote(&mut self.narrow, &self.pixel_bins);
+                            } else {
+                                unvote(&mut self.wide, &self.pixel_bins);
                             }
                         }
                         self.mask.set(jx as u32, iy as u32, false);
@@ -370,7 +531,9 @@ mod tests {
         let params = HoughParams {
             threshold: 25,
             min_line_length: 25,
-            max_line_gap: 1,
+            // A walk follows the angle bin's direction, up to 0.5° off the drawn line, so
+            // its pixels drift from the walk by a pixel over 80: a gap of 1 may stop it.
+            max_line_gap: 2,
             ..HoughParams::default()
         };
         let mut hough = Hough::new();

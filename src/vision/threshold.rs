@@ -40,15 +40,27 @@ pub fn threshold_into(gray: &GrayImage, level: u8, polarity: Polarity, out: &mut
     if w == 0 {
         return;
     }
+    // Dark is the complement of bright: `value <= level` is `!(value > level)`.
+    let flip = match polarity {
+        Polarity::Bright => 0,
+        Polarity::Dark => u64::MAX,
+    };
     let wpr = out.words_per_row();
+    let full = w as usize / 64;
     let words = out.words_mut();
-    for (y, src) in gray.as_raw().chunks_exact(w as usize).enumerate() {
-        let dst = &mut words[y * wpr..(y + 1) * wpr];
-        for (word, chunk) in dst.iter_mut().zip(src.chunks(64)) {
-            *word = pack(chunk, |p| p > level);
-            if polarity == Polarity::Dark {
-                *word = !*word & low_bits(chunk.len());
+    for (src, dst) in gray
+        .as_raw()
+        .chunks_exact(w as usize)
+        .zip(words.chunks_exact_mut(wpr))
+    {
+        let (body, tail) = src.split_at(full * 64);
+        pack_words_above(body, level, flip, &mut dst[..full]);
+        if !tail.is_empty() {
+            let mut word = 0u64;
+            for (i, &p) in tail.iter().enumerate() {
+                word |= ((p > level) as u64) << i;
             }
+            dst[full] = (word ^ flip) & low_bits(tail.len());
         }
     }
 }
@@ -62,15 +74,61 @@ fn low_bits(n: usize) -> u64 {
     }
 }
 
-/// Packs up to 64 predicate results into a word, bit i = `pred(chunk[i])`. Written as a plain
-/// loop over a fixed-size block so the compiler vectorises the comparisons.
-#[inline]
-fn pack(chunk: &[u8], pred: impl Fn(u8) -> bool) -> u64 {
-    let mut word = 0u64;
-    for (i, &p) in chunk.iter().enumerate() {
-        word |= (pred(p) as u64) << i;
+/// Packs each 64 bytes of `src` into a word of `dst`, bit i = `src[i] > level`, XORed with
+/// `flip`. SSE2 (always there on x86-64) compares 16 pixels and gathers their bits in three
+/// instructions.
+#[cfg(target_arch = "x86_64")]
+fn pack_words_above(src: &[u8], level: u8, flip: u64, dst: &mut [u64]) {
+    use std::arch::x86_64::{
+        _mm_cmpgt_epi8, _mm_loadu_si128, _mm_movemask_epi8, _mm_set1_epi8, _mm_xor_si128,
+    };
+    // SAFETY: SSE2 is part of the x86-64 baseline, so its intrinsics are always available;
+    // each load reads the 16 bytes of `sixteen` and needs no alignment.
+    unsafe {
+        // SSE2 compares signed bytes: offsetting both sides by 128 makes that unsigned.
+        let bias = _mm_set1_epi8(i8::MIN);
+        let above = _mm_set1_epi8((level ^ 0x80) as i8);
+        for (word, pixels) in dst.iter_mut().zip(src.chunks_exact(64)) {
+            let mut bits = 0u64;
+            for (quarter, sixteen) in pixels.chunks_exact(16).enumerate() {
+                let v = _mm_loadu_si128(sixteen.as_ptr().cast());
+                let mask = _mm_movemask_epi8(_mm_cmpgt_epi8(_mm_xor_si128(v, bias), above));
+                bits |= (mask as u32 as u64) << (16 * quarter);
+            }
+            *word = bits ^ flip;
+        }
     }
-    word
+}
+
+/// Other CPUs use the portable eight-pixels-per-word version.
+#[cfg(not(target_arch = "x86_64"))]
+fn pack_words_above(src: &[u8], level: u8, flip: u64, dst: &mut [u64]) {
+    pack_words_above_swar(src, level, flip, dst);
+}
+
+/// Packs each 64 bytes of `src` into a word of `dst`, bit i = `src[i] > level`, XORed with
+/// `flip`, comparing eight pixels per 64-bit operation (SWAR) so that CPUs without the SSE2
+/// version are not left with a bit-by-bit loop.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+fn pack_words_above_swar(src: &[u8], level: u8, flip: u64, dst: &mut [u64]) {
+    const HIGH: u64 = 0x8080_8080_8080_8080;
+    for (word, pixels) in dst.iter_mut().zip(src.chunks_exact(64)) {
+        let mut bits = 0u64;
+        if level < u8::MAX {
+            // p > level is p >= b with b = level + 1, per byte: compare the low seven bits
+            // by a subtraction that cannot borrow across bytes, then settle on the top bits.
+            let b = u64::from_ne_bytes([level + 1; 8]);
+            for (eighth, eight) in pixels.chunks_exact(8).enumerate() {
+                let a = u64::from_le_bytes(eight.try_into().expect("8 bytes"));
+                let low_ge = (a | HIGH) - (b & !HIGH);
+                let ge = ((a & !b) | (!(a ^ b) & low_ge)) & HIGH;
+                // Gather the eight top bits into a byte, pixel 0 lowest.
+                let byte = (ge >> 7).wrapping_mul(0x0102_0408_1020_4080) >> 56;
+                bits |= byte << (8 * eighth);
+            }
+        }
+        *word = bits ^ flip;
+    }
 }
 
 /// Otsu's level: the grey value `t` that maximises the between-class variance of the
@@ -245,6 +303,25 @@ mod tests {
                 .filter(|p| (p.0[0] > 100) == (polarity == Polarity::Bright))
                 .count();
             assert_eq!(out.count_ones() as usize, expected);
+        }
+    }
+
+    #[test]
+    fn both_packings_agree_with_the_pixelwise_rule() {
+        let src: Vec<u8> = (0..64 * 5)
+            .map(|i| ((i * 37 + i / 7) % 256) as u8)
+            .collect();
+        for level in [0u8, 1, 100, 127, 128, 200, 254, 255] {
+            for flip in [0, u64::MAX] {
+                let (mut fast, mut swar) = (vec![0u64; 5], vec![0u64; 5]);
+                pack_words_above(&src, level, flip, &mut fast);
+                pack_words_above_swar(&src, level, flip, &mut swar);
+                for (i, &p) in src.iter().enumerate() {
+                    let want = (p > level) != (flip != 0);
+                    assert_eq!((fast[i / 64] >> (i % 64)) & 1 == 1, want, "{i} {level}");
+                    assert_eq!((swar[i / 64] >> (i % 64)) & 1 == 1, want, "{i} {level}");
+                }
+            }
         }
     }
 
