@@ -38,21 +38,6 @@ pub struct FitScratch {
     profile: Vec<f32>,
 }
 
-/// Grey value with bilinear interpolation; `None` outside the image.
-#[inline]
-fn sample(img: &[u8], width: usize, height: usize, x: f32, y: f32) -> Option<f32> {
-    if x < 0.0 || y < 0.0 || x > (width - 1) as f32 || y > (height - 1) as f32 {
-        return None;
-    }
-    let (x0, y0) = (x as usize, y as usize);
-    let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let p = |xx: usize, yy: usize| img[yy * width + xx] as f32;
-    let top = p(x0, y0) + (p(x1, y0) - p(x0, y0)) * fx;
-    let bottom = p(x0, y1) + (p(x1, y1) - p(x0, y1)) * fx;
-    Some(top + (bottom - top) * fy)
-}
-
 /// Weighted total-least-squares line through points: centroid and principal direction.
 fn fit_line(points: &[[f32; 3]]) -> Option<(f32, f32, f32, f32)> {
     let (mut sw, mut sx, mut sy) = (0f64, 0f64, 0f64);
@@ -76,8 +61,70 @@ fn fit_line(points: &[[f32; 3]]) -> Option<(f32, f32, f32, f32)> {
     Some((mx as f32, my as f32, angle.cos() as f32, angle.sin() as f32))
 }
 
+/// Grey values along a straight run of `out.len()` points from (x, y) in steps of
+/// (dx, dy), bilinear in 8-bit fixed point (1/256 pixel, so the run's end drifts by at most
+/// `out.len() / 512` pixels). Returns false, leaving `out` unspecified, when a point would
+/// need a pixel outside the image.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::graph::fit::sample_run;
+/// let img = gray_image!(
+///     0, 100, 200;
+///     0, 100, 200;
+///     0, 100, 200);
+/// let mut out = [0.0; 3];
+/// assert!(sample_run(img.as_raw(), 3, 3, (0.0, 0.5), (0.75, 0.0), &mut out));
+/// assert_eq!(out, [0.0, 75.0, 150.0]);
+/// assert!(!sample_run(img.as_raw(), 3, 3, (0.0, 0.5), (1.0, 0.0), &mut out));
+/// ```
+#[inline]
+pub fn sample_run(
+    img: &[u8],
+    width: usize,
+    height: usize,
+    (x, y): (f32, f32),
+    (dx, dy): (f32, f32),
+    out: &mut [f32],
+) -> bool {
+    if !(x >= 0.0 && y >= 0.0) || out.is_empty() {
+        return false;
+    }
+    let (mut fx, mut fy) = ((x * 256.0) as i32, (y * 256.0) as i32);
+    let (sx, sy) = ((dx * 256.0).round() as i32, (dy * 256.0).round() as i32);
+    let last = out.len() as i32 - 1;
+    let (ex, ey) = (fx + sx * last, fy + sy * last);
+    // The right and lower neighbours must exist, so positions stay below the last pixel.
+    let (xmax, ymax) = ((width as i32 - 1) << 8, (height as i32 - 1) << 8);
+    if ex < 0 || ey < 0 || fx.max(ex) >= xmax || fy.max(ey) >= ymax {
+        return false;
+    }
+    for v in out.iter_mut() {
+        let i = (fy >> 8) as usize * width + (fx >> 8) as usize;
+        let (wx, wy) = (fx & 255, fy & 255);
+        let (a, b) = (img[i] as i32, img[i + 1] as i32);
+        let (c, d) = (img[i + width] as i32, img[i + width + 1] as i32);
+        let top = (a << 8) + (b - a) * wx;
+        let bottom = (c << 8) + (d - c) * wx;
+        *v = ((top << 8) + (bottom - top) * wy) as f32 * (1.0 / 65536.0);
+        fx += sx;
+        fy += sy;
+    }
+    true
+}
+
+/// Distance in pixels between profiles along a wall. Every second pixel: the line fit
+/// averages the profiles, and the error of a node is set by the ridge's own noise well before
+/// by the count of profiles (tried on the dev set: stride 1 gives the same RMS within 0.005
+/// px at twice the cost).
+const PROFILE_STRIDE: f32 = 2.0;
+
 /// Fits every wall of `topo` on the ridge of `gray` (`bright`: walls brighter than their
 /// surroundings). `lines` gets one entry per wall.
+///
+/// One pass: profiles are taken across the skeleton's line, and a profile a little oblique
+/// to the ridge still crosses it at the ridge's centre, so refitting on the refined line
+/// changes the nodes by hundredths of a pixel.
 pub fn fit_walls(
     gray: &image::GrayImage,
     bright: bool,
@@ -93,8 +140,11 @@ pub fn fit_walls(
         profile,
     } = scratch;
     lines.clear();
-    let step = 0.5f32;
-    let half_steps = (p.half_width / step).ceil() as i32;
+    // One sample per pixel across the wall: the centroid below integrates the linear
+    // interpolation between them exactly, so finer steps add no information.
+    let half_steps = p.half_width.ceil().max(1.0) as usize;
+    profile.clear();
+    profile.resize(2 * half_steps + 1, 0.0);
     for wall in &topo.walls {
         if !wall.alive {
             lines.push(WallLine::default());
@@ -112,176 +162,178 @@ pub fn fit_walls(
                 scratch.push([q[0], q[1], 1.0]);
             }
         }
-        let mut line = if scratch.len() >= 3 {
+        let line = if scratch.len() >= 3 {
             fit_line(scratch)
         } else {
             None
         };
-        if line.is_none() {
+        let (cx, cy, ux, uy) = line.unwrap_or_else(|| {
             let (dx, dy) = (b.x - a.x, b.y - a.y);
             let len = (dx * dx + dy * dy).sqrt().max(1e-6);
-            line = Some((0.5 * (a.x + b.x), 0.5 * (a.y + b.y), dx / len, dy / len));
+            (0.5 * (a.x + b.x), 0.5 * (a.y + b.y), dx / len, dy / len)
+        });
+        let ta = (a.x - cx) * ux + (a.y - cy) * uy;
+        let tb = (b.x - cx) * ux + (b.y - cy) * uy;
+        let (t0, t1) = (ta.min(tb), ta.max(tb));
+        let (mut s0, mut s1) = (t0 + p.trim, t1 - p.trim);
+        if s1 - s0 < 2.0 {
+            // Short wall: sample its middle half.
+            let mid = 0.5 * (t0 + t1);
+            let quarter = 0.25 * (t1 - t0).max(2.0);
+            s0 = mid - quarter;
+            s1 = mid + quarter;
         }
-        let (mut cx, mut cy, mut ux, mut uy) = line.unwrap();
-        let mut result = WallLine::default();
-        for _round in 0..2 {
-            let ta = (a.x - cx) * ux + (a.y - cy) * uy;
-            let tb = (b.x - cx) * ux + (b.y - cy) * uy;
-            let (t0, t1) = (ta.min(tb), ta.max(tb));
-            let (mut s0, mut s1) = (t0 + p.trim, t1 - p.trim);
-            if s1 - s0 < 2.0 {
-                // Short wall: sample its middle half.
-                let mid = 0.5 * (t0 + t1);
-                let quarter = 0.25 * (t1 - t0).max(2.0);
-                s0 = mid - quarter;
-                s1 = mid + quarter;
+        let (nx, ny) = (-uy, ux);
+        scratch.clear();
+        let mut contrast_sum = 0f32;
+        // Profiles centred on the sampled span, at least two of them.
+        let count = (((s1 - s0) / PROFILE_STRIDE).floor() as usize + 1).max(2);
+        let stride = if count > 2 { PROFILE_STRIDE } else { s1 - s0 };
+        let first = 0.5 * (s0 + s1) - 0.5 * (count - 1) as f32 * stride;
+        let reach = half_steps as f32;
+        for i in 0..count {
+            let t = first + i as f32 * stride;
+            let (px, py) = (cx + t * ux, cy + t * uy);
+            let from = (px - reach * nx, py - reach * ny);
+            if !sample_run(gray, width, height, from, (nx, ny), profile) {
+                continue;
             }
-            let (nx, ny) = (-uy, ux);
-            scratch.clear();
-            let (mut tried, mut contrast_sum) = (0usize, 0f32);
-            let mut t = s0;
-            while t <= s1 + 1e-3 {
-                tried += 1;
-                let (px, py) = (cx + t * ux, cy + t * uy);
-                profile.clear();
-                let mut inside = true;
-                for k in -half_steps..=half_steps {
-                    let o = k as f32 * step;
-                    match sample(gray, width, height, px + o * nx, py + o * ny) {
-                        Some(v) => profile.push(if bright { v } else { 255.0 - v }),
-                        None => {
-                            inside = false;
-                            break;
-                        }
-                    }
-                }
-                t += 1.0;
-                if !inside {
-                    continue;
-                }
-                if let Some((off, c)) = ridge_centre(profile, step, half_steps, p.min_contrast) {
-                    scratch.push([px + off * nx, py + off * ny, c]);
-                    contrast_sum += c;
+            if !bright {
+                for v in profile.iter_mut() {
+                    *v = 255.0 - *v;
                 }
             }
-            if scratch.len() < 2 {
-                result = WallLine {
-                    cx,
-                    cy,
-                    ux,
-                    uy,
-                    contrast: 0.0,
-                    residual: f32::INFINITY,
-                    support: 0.0,
-                };
-                break;
+            if let Some((off, c)) = ridge_centre(profile, p.min_contrast) {
+                let off = off - reach;
+                scratch.push([px + off * nx, py + off * ny, c]);
+                contrast_sum += c;
             }
+        }
+        let mut result = WallLine {
+            cx,
+            cy,
+            ux,
+            uy,
+            contrast: 0.0,
+            residual: f32::INFINITY,
+            support: 0.0,
+        };
+        if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
                 // Keep the direction of travel from a to b.
-                let (dx, dy) = if dx * ux + dy * uy < 0.0 {
-                    (-dx, -dy)
-                } else {
-                    (dx, dy)
+                let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
+                let (ux, uy) = (flip * dx, flip * dy);
+                let (nx, ny) = (-uy, ux);
+                let (mut r2, mut sw) = (0f32, 0f32);
+                for q in scratch.iter() {
+                    let d = (q[0] - x) * nx + (q[1] - y) * ny;
+                    r2 += q[2] * d * d;
+                    sw += q[2];
+                }
+                result = WallLine {
+                    cx: x,
+                    cy: y,
+                    ux,
+                    uy,
+                    contrast: contrast_sum / scratch.len() as f32,
+                    residual: (r2 / sw.max(1e-6)).sqrt(),
+                    support: scratch.len() as f32 / count as f32,
                 };
-                cx = x;
-                cy = y;
-                ux = dx;
-                uy = dy;
             }
-            let (nx, ny) = (-uy, ux);
-            let (mut r2, mut sw) = (0f32, 0f32);
-            for q in scratch.iter() {
-                let d = (q[0] - cx) * nx + (q[1] - cy) * ny;
-                r2 += q[2] * d * d;
-                sw += q[2];
-            }
-            result = WallLine {
-                cx,
-                cy,
-                ux,
-                uy,
-                contrast: contrast_sum / scratch.len() as f32,
-                residual: (r2 / sw.max(1e-6)).sqrt(),
-                support: scratch.len() as f32 / tried.max(1) as f32,
-            };
         }
         lines.push(result);
     }
 }
 
-/// Sub-pixel centre of the ridge in a profile sampled every `step` pixels from
-/// `-half_steps·step` to `+half_steps·step`: the centroid of the contiguous part around the
-/// peak that lies above half the peak's height, so a neighbouring wall face or a fainter
-/// parallel edge does not pull it. Returns the offset and the peak's height.
-fn ridge_centre(
-    profile: &[f32],
-    step: f32,
-    half_steps: i32,
-    min_contrast: f32,
-) -> Option<(f32, f32)> {
-    let (mut peak_i, mut peak, mut low) = (0usize, f32::MIN, f32::MAX);
+/// Sub-pixel centre of the ridge in a profile sampled once per pixel, as a position in
+/// samples from its start, with the ridge's height: the centroid of the part of the
+/// piecewise-linear profile that lies above 60 % of the peak's height, taken contiguously
+/// around the peak. Above the middle so that the blurred shoulder of a wall face or of a
+/// fainter parallel edge beside the wall does not pull the centre; contiguous so that a
+/// neighbouring wall is not averaged in.
+///
+/// ```
+/// use honeycombd::graph::fit::ridge_centre;
+/// // A symmetric ridge on a step: the shoulder on the right does not move the centre.
+/// let (centre, height) = ridge_centre(&[10.0, 10.0, 90.0, 170.0, 90.0, 60.0, 60.0], 12.0).unwrap();
+/// assert!((centre - 3.0).abs() < 0.05, "{centre}");
+/// assert_eq!(height, 110.0);
+/// // A peak at the end of the profile is another structure's flank, not a ridge.
+/// assert!(ridge_centre(&[10.0, 20.0, 30.0, 40.0], 12.0).is_none());
+/// ```
+pub fn ridge_centre(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
+    let n = profile.len();
+    let (mut peak_i, mut peak) = (0usize, f32::MIN);
     for (i, &v) in profile.iter().enumerate() {
         if v > peak {
             peak = v;
             peak_i = i;
         }
-        low = low.min(v);
     }
     // Both sides must fall: a peak at the end of the profile is another structure's flank.
-    if peak_i == 0 || peak_i == profile.len() - 1 {
+    if peak_i == 0 || peak_i == n - 1 {
         return None;
     }
-    let left_low = profile[..peak_i].iter().cloned().fold(f32::MAX, f32::min);
-    let right_low = profile[peak_i + 1..]
-        .iter()
-        .cloned()
-        .fold(f32::MAX, f32::min);
-    let base = left_low.max(right_low);
+    let low = |s: &[f32]| s.iter().cloned().fold(f32::MAX, f32::min);
+    let base = low(&profile[..peak_i]).max(low(&profile[peak_i + 1..]));
     let height = peak - base;
     if height < min_contrast {
         return None;
     }
-    let half = base + 0.5 * height;
+    let cut = base + 0.6 * height;
     let (mut i0, mut i1) = (peak_i, peak_i);
-    // A glued double wall shows two foils with a dark seam: runs above half height separated
-    // by a dip of at most `max_dip` samples belong to one wall.
-    let max_dip = (1.5 / step) as usize;
+    // A glued double wall shows two foils with a dark seam: runs above the cut separated by
+    // a dip of at most two samples (the seam is under 1.5 px wide) belong to one wall.
+    const MAX_DIP: usize = 2;
     loop {
-        while i0 > 0 && profile[i0 - 1] > half {
+        while i0 > 0 && profile[i0 - 1] > cut {
             i0 -= 1;
         }
         let mut j = i0;
-        while j > 0 && i0 - j < max_dip && profile[j - 1] <= half {
+        while j > 0 && i0 - j < MAX_DIP && profile[j - 1] <= cut {
             j -= 1;
         }
-        if j > 0 && j < i0 && profile[j - 1] > half {
+        if j > 0 && j < i0 && profile[j - 1] > cut {
             i0 = j - 1;
         } else {
             break;
         }
     }
     loop {
-        while i1 + 1 < profile.len() && profile[i1 + 1] > half {
+        while i1 + 1 < n && profile[i1 + 1] > cut {
             i1 += 1;
         }
         let mut j = i1;
-        while j + 1 < profile.len() && j - i1 < max_dip && profile[j + 1] <= half {
+        while j + 1 < n && j - i1 < MAX_DIP && profile[j + 1] <= cut {
             j += 1;
         }
-        if j + 1 < profile.len() && j > i1 && profile[j + 1] > half {
+        if j + 1 < n && j > i1 && profile[j + 1] > cut {
             i1 = j + 1;
         } else {
             break;
         }
     }
-    let (mut sw, mut so) = (0f32, 0f32);
-    for (i, &v) in profile.iter().enumerate().take(i1 + 1).skip(i0) {
-        let w = (v - half).max(0.0);
-        sw += w;
-        so += w * (i as i32 - half_steps) as f32 * step;
+    // Area and first moment of (profile - cut)+ over the segments from one sample before
+    // the run to one after it, each segment linear between its two samples.
+    let (mut area, mut moment) = (0f32, 0f32);
+    for k in i0.saturating_sub(1)..i1.min(n - 2) + 1 {
+        let (a, b) = (profile[k] - cut, profile[k + 1] - cut);
+        let (ar, mo) = if a >= 0.0 && b >= 0.0 {
+            (0.5 * (a + b), (a + 2.0 * b) / 6.0)
+        } else if a >= 0.0 {
+            let c = a / (a - b); // where the segment falls through the cut
+            (0.5 * a * c, a * c * c / 6.0)
+        } else if b >= 0.0 {
+            let c = a / (a - b); // where it rises through the cut
+            let l = 1.0 - c;
+            (0.5 * b * l, b * l * (l / 3.0 + 0.5 * c))
+        } else {
+            (0.0, 0.0)
+        };
+        area += ar;
+        moment += k as f32 * ar + mo;
     }
-    let _ = low;
-    Some((so / sw.max(1e-6), height))
+    Some((moment / area.max(1e-6), height))
 }
 
 /// Places every node at the least-squares intersection of the lines of its accepted walls

@@ -207,7 +207,7 @@ impl Detect for GraphDetector {
         let started = Instant::now();
         let fit_params = fit::FitParams {
             trim: thickness + 1.0,
-            half_width: 1.5 * thickness + 2.0,
+            half_width: 0.9 * thickness + 1.2,
             min_contrast: p.min_contrast as f32,
         };
         fit::fit_walls(
