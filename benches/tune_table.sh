@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Shows that `honeycombd tune` is at least as good as the defaults: for every synth preset it
-# tunes the `graph` recipe on unlabelled frames of one set of seeds, then scores the defaults
-# and the tuned parameters with `honeycombd eval` on held-out frames of other seeds (each seed
-# is another block, camera and lighting). On the dev set it does what a user does with a new
-# camera: tunes on the condition's own frames, unlabelled, and scores them.
-# Prints one Markdown table row per preset/condition and exits 1 when a tuned figure is worse
+# tunes the `graph` and the `paper` recipe on unlabelled frames of one set of seeds, then
+# scores the defaults and the tuned parameters with `honeycombd eval` on held-out frames of
+# other seeds (each seed is another block, camera and lighting). On the dev set it does what
+# a user does with a new camera: tunes on the condition's own frames, unlabelled, and scores
+# them. Prints a Markdown table per recipe and exits 1 when a tuned `graph` figure is worse
 # than the default's beyond rounding.
 #
 #   benches/tune_table.sh [DEV_DIR]
@@ -19,22 +19,30 @@ bin=target/release/honeycombd
 rm -rf "$work"
 mkdir -p "$work"
 
-score() { # NAME TRUTH_DIR [CONFIG]
+score() { # NAME TRUTH_DIR: both recipes, with defaults and with NAME's tuned configs
     local name=$1 dir=$2
-    if [ $# -ge 3 ]; then
-        "$bin" eval --truth-dir "$dir" --recipe graph --config "$3" --json >"$work/$name.json"
-    else
-        "$bin" eval --truth-dir "$dir" --recipe graph --json >"$work/$name.json"
-    fi
+    for recipe in graph paper; do
+        "$bin" eval --truth-dir "$dir" --recipe $recipe --json >"$work/$name.$recipe.default.json"
+        "$bin" eval --truth-dir "$dir" --recipe $recipe --config "$work/$name.$recipe.toml" \
+            --json >"$work/$name.$recipe.tuned.json"
+    done
+}
+
+tune() { # NAME FRAME...
+    local name=$1
+    shift
+    for recipe in graph paper; do
+        "$bin" tune --recipe $recipe "$@" --out "$work/$name.$recipe.toml" \
+            2>"$work/$name.$recipe.tune.log"
+    done
 }
 
 presets=$("$bin" synth --help | sed -n 's/.*What kind of frame (\(.*\)).*/\1/p' | tr -d ',')
 for p in $presets; do
     "$bin" synth --preset "$p" --seed 900 --count 2 --out "$work/$p/tune" >/dev/null
     "$bin" synth --preset "$p" --seed 500 --count 2 --out "$work/$p/eval" >/dev/null
-    "$bin" tune "$work/$p/tune"/*.png --out "$work/$p.toml" 2>"$work/$p.tune.log"
-    score "$p.default" "$work/$p/eval"
-    score "$p.tuned" "$work/$p/eval" "$work/$p.toml"
+    tune "$p" "$work/$p/tune"/*.png
+    score "$p" "$work/$p/eval"
     echo "preset $p" >>"$work/rows"
 done
 if [ -d "$dev" ]; then
@@ -43,9 +51,8 @@ if [ -d "$dev" ]; then
         c=$(basename "$truth" _1.truth.json)
         mkdir -p "$work/dev-$c"
         cp "$dev/${c}"_[0-9]*.png "$dev/${c}"_[0-9]*.truth.json "$work/dev-$c/"
-        "$bin" tune "$work/dev-$c"/*.png --out "$work/dev-$c.toml" 2>"$work/dev-$c.tune.log"
-        score "dev-$c.default" "$work/dev-$c"
-        score "dev-$c.tuned" "$work/dev-$c" "$work/dev-$c.toml"
+        tune "dev-$c" "$work/dev-$c"/*.png
+        score "dev-$c" "$work/dev-$c"
         echo "dev $c" >>"$work/rows"
     done
 fi
@@ -55,32 +62,43 @@ import json, sys, tomllib
 work = sys.argv[1]
 # Higher is better for all but RMS and the false-line rate; a tuned figure may trail the
 # default's by the last printed digit.
-keys = [("node_f1", "F1", 1), ("node_rms_px", "RMS", -1), ("edge_precision", "edge P", 1),
-        ("edge_recall", "edge R", 1), ("wall_coverage", "cov", 1), ("false_line_rate", "false", -1)]
-defaults = tomllib.load(open("config/honeycombd.toml", "rb"))["recipe"]["graph"]
+graph_keys = [("node_f1", "F1", 1), ("node_rms_px", "RMS", -1), ("edge_precision", "edge P", 1),
+              ("edge_recall", "edge R", 1), ("wall_coverage", "cov", 1),
+              ("false_line_rate", "false", -1)]
+paper_keys = [("wall_coverage", "cov", 1), ("false_line_rate", "false", -1)]
+example = tomllib.load(open("config/honeycombd.toml", "rb"))["recipe"]
 def total(name):
     return json.load(open(f"{work}/{name}.json"))["total"]
-def changes(toml):
-    g = tomllib.load(open(f"{work}/{toml}.toml", "rb"))["recipe"]["graph"]
-    return ", ".join(f"{k} {g[k]}" for k in g if g[k] != defaults.get(k)) or "(defaults)"
+def flat(table, prefix=""):
+    for k, v in table.items():
+        if isinstance(v, dict):
+            yield from flat(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+def changes(name, recipe):
+    tuned = dict(flat(tomllib.load(open(f"{work}/{name}.{recipe}.toml", "rb"))["recipe"][recipe]))
+    defaults = dict(flat(example[recipe]))
+    return ", ".join(f"{k} {v}" for k, v in tuned.items() if v != defaults.get(k)) or "(defaults)"
 rows = []
 for line in open(f"{work}/rows"):
     kind, name = line.split()
     if kind == "preset":
-        rows.append((f"preset {name} (tuned on seeds 900-901, scored on 500-501)", name))
+        rows.append((f"preset {name}", name))
     else:
-        rows.append((f"dev {name} (tuned on its own 2 frames)", f"dev-{name}"))
-print("| frames | " + " | ".join(f"{h} default / tuned" for _, h, _ in keys) + " | tuned parameters that differ |")
-print("| --- |" + " --- |" * (len(keys) + 1))
+        rows.append((f"dev {name}", f"dev-{name}"))
 worse = []
-for label, name in rows:
-    d, t = total(f"{name}.default"), total(f"{name}.tuned")
-    cells = []
-    for k, _, sign in keys:
-        cells.append(f"{d[k]:.3f} / {t[k]:.3f}")
-        if sign * (t[k] - d[k]) < -0.0015:
-            worse.append(f"{label}: {k} {d[k]:.4f} -> {t[k]:.4f}")
-    print(f"| {label} | " + " | ".join(cells) + f" | {changes(name)} |")
+for recipe, keys, strict in [("graph", graph_keys, True), ("paper", paper_keys, False)]:
+    print(f"\n`{recipe}` recipe, default / tuned:\n")
+    print("| frames | " + " | ".join(h for _, h, _ in keys) + " | tuned parameters that differ |")
+    print("| --- |" + " --- |" * (len(keys) + 1))
+    for label, name in rows:
+        d, t = total(f"{name}.{recipe}.default"), total(f"{name}.{recipe}.tuned")
+        cells = []
+        for k, _, sign in keys:
+            cells.append(f"{d[k]:.3f} / {t[k]:.3f}")
+            if strict and sign * (t[k] - d[k]) < -0.0015:
+                worse.append(f"{recipe} {label}: {k} {d[k]:.4f} -> {t[k]:.4f}")
+        print(f"| {label} | " + " | ".join(cells) + f" | {changes(name, recipe)} |")
 for w in worse:
     print(f"tune_table: tuned is worse: {w}", file=sys.stderr)
 sys.exit(1 if worse else 0)

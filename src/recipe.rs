@@ -97,6 +97,10 @@ pub struct PaperParams {
     /// `bright`: walls brighter than `level` (`THRESH_BINARY`); `dark`: walls at or below it
     /// (`THRESH_BINARY_INV`).
     pub polarity: Polarity,
+    /// Erosion steps (3×3) after the 5×5 dilation in the second and third branch: 1 and 2 in
+    /// the published method, which must be re-tuned per camera (`honeycombd tune --recipe
+    /// paper` does it).
+    pub erode_iterations: [u32; 2],
     /// `cv2.HoughLinesP` parameters.
     pub hough: HoughParams,
 }
@@ -109,6 +113,7 @@ impl Default for PaperParams {
         PaperParams {
             level: 110,
             polarity: Polarity::Bright,
+            erode_iterations: [1, 2],
             hough: HoughParams::default(),
         }
     }
@@ -116,6 +121,9 @@ impl Default for PaperParams {
 
 impl PaperParams {
     pub fn validate(&self) -> Result<(), Invalid> {
+        for (i, &n) in self.erode_iterations.iter().enumerate() {
+            check_range(&format!("erode_iterations[{i}]"), n, 1, 20)?;
+        }
         self.hough
             .validate()
             .map_err(|i| Invalid::new(format!("hough.{}", i.key), i.reason))
@@ -138,8 +146,12 @@ impl PaperParams {
             Stage::Branches {
                 branches: vec![
                     vec![Stage::Skeleton],
-                    vec![dilate.clone(), erode(1), Stage::Skeleton],
-                    vec![dilate, erode(2), Stage::Skeleton],
+                    vec![
+                        dilate.clone(),
+                        erode(self.erode_iterations[0]),
+                        Stage::Skeleton,
+                    ],
+                    vec![dilate, erode(self.erode_iterations[1]), Stage::Skeleton],
                 ],
             },
             Stage::Hough(self.hough),

@@ -46,7 +46,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
             f_tuned >= f_default - 0.002,
             "{stem}: {f_tuned} < {f_default}"
         );
-        let section = honeycombd::tune::config_section(&tuned);
+        let section = honeycombd::tune::config_section("graph", &tuned);
         let config = Config::parse(&section).unwrap();
         assert_eq!(config.recipe.graph, tuned);
     }
@@ -58,4 +58,69 @@ fn quality_prefers_a_honeycomb_to_nothing() {
     let q = honeycombd::tune::evaluate(&[blank], &GraphParams::default());
     assert_eq!(q.good_nodes, 0);
     assert!(q.score <= 0.0);
+}
+
+/// The part of a frame and its truth inside `w`×`h` pixels from (`x0`, `y0`).
+fn crop(
+    img: &image::GrayImage,
+    truth: &Truth,
+    x0: u32,
+    y0: u32,
+    w: u32,
+    h: u32,
+) -> (image::GrayImage, Truth) {
+    let part = image::imageops::crop_imm(img, x0, y0, w, h).to_image();
+    let inside =
+        |x: f64, y: f64| (2.0..=w as f64 - 3.0).contains(&x) && (2.0..=h as f64 - 3.0).contains(&y);
+    let nodes: Vec<_> = truth
+        .nodes
+        .iter()
+        .map(|n| honeycombd::truth::TruthNode {
+            x: n.x - x0 as f64,
+            y: n.y - y0 as f64,
+            ..*n
+        })
+        .filter(|n| inside(n.x, n.y))
+        .collect();
+    let kept: std::collections::HashSet<u32> = nodes.iter().map(|n| n.id).collect();
+    let edges = truth
+        .edges
+        .iter()
+        .filter(|e| kept.contains(&e.a) && kept.contains(&e.b))
+        .copied()
+        .collect();
+    let t = Truth {
+        width: w,
+        height: h,
+        nodes,
+        edges,
+        ..truth.clone()
+    };
+    (part, t)
+}
+
+#[test]
+fn tuned_paper_recipe_finds_the_walls_of_a_backlit_block() {
+    // The published recipe with its defaults sees a backlit block's bright panel as walls;
+    // tuned on other unlabelled frames, it must find most walls of a held-out frame.
+    let frame = |seed| {
+        let (img, truth) = honeycombd::synth::render("backlit", seed).unwrap();
+        crop(&img, &truth, 400, 300, 480, 360)
+    };
+    let tuning: Vec<_> = [11, 12].into_iter().map(|s| frame(s).0).collect();
+    let (held_out, truth) = frame(13);
+    let defaults = honeycombd::recipe::PaperParams::default();
+    let (tuned, _) = honeycombd::tune::tune_paper(&tuning, &defaults, &GraphParams::default());
+    let coverage = |p: &honeycombd::recipe::PaperParams| {
+        let det = honeycombd::recipe::StageDetector::new(&p.stages())
+            .detect(&held_out, &mut Trace::default());
+        let m = eval::score(&det, &truth).metrics();
+        (m.wall_coverage.unwrap(), m.false_line_rate.unwrap())
+    };
+    let (before, after) = (coverage(&defaults), coverage(&tuned));
+    println!("backlit: paper coverage/false-line default {before:?}, tuned {after:?} ({tuned:?})");
+    assert!(after.0 > before.0 + 0.3, "{before:?} -> {after:?}");
+    assert!(after.1 < 0.1, "{after:?}");
+    let section = honeycombd::tune::config_section("paper", &tuned);
+    assert_eq!(Config::parse(&section).unwrap().recipe.paper, tuned);
 }

@@ -11,7 +11,7 @@ pub struct Args {
     /// Write the tuned config section here (default: stdout).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Recipe to tune (only `graph` has tunable parameters).
+    /// Recipe to tune: `graph` (the default) or `paper`.
     #[arg(long)]
     pub recipe: Option<String>,
     /// Config whose `[recipe.graph]` is the starting point.
@@ -20,11 +20,6 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    if let Some(r) = args.recipe.as_deref().filter(|r| *r != "graph") {
-        return Err(crate::input_error(format!(
-            "--recipe {r}: only the `graph` recipe can be tuned"
-        )));
-    }
     let config = crate::config::Config::load_or_default(args.config.as_ref())?;
     let mut frames = Vec::new();
     for path in &args.frames {
@@ -39,15 +34,29 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         frames.push(img);
     }
-    let base = config.recipe.graph.clone();
-    let (best, steps) = crate::tune::tune(&frames, &base);
+    let recipe = args.recipe.as_deref().unwrap_or("graph");
+    let (text, steps) = match recipe {
+        "graph" => {
+            let (best, steps) = crate::tune::tune(&frames, &config.recipe.graph);
+            (crate::tune::config_section("graph", &best), steps)
+        }
+        "paper" => {
+            let (best, steps) =
+                crate::tune::tune_paper(&frames, &config.recipe.paper, &config.recipe.graph);
+            (crate::tune::config_section("paper", &best), steps)
+        }
+        other => {
+            return Err(crate::input_error(format!(
+                "--recipe {other}: only the `graph` and `paper` recipes can be tuned"
+            )))
+        }
+    };
     for s in &steps {
         eprintln!(
-            "tune: {} = {:<5} score {:>8.0} (good nodes {}, doubtful {})",
-            s.key, s.value, s.quality.score, s.quality.good_nodes, s.quality.bad_nodes
+            "tune: {} = {:<5} score {:>9.3} ({})",
+            s.key, s.value, s.score, s.detail
         );
     }
-    let text = crate::tune::config_section(&best);
     match &args.out {
         Some(path) => std::fs::write(path, &text)
             .map_err(|e| crate::input_error(format!("{}: cannot write: {e}", path.display())))?,
