@@ -18,6 +18,9 @@ pub struct Thinning {
     /// The pass in which each row last lost a pixel: a pixel's fate can only change when its
     /// neighbourhood changed since the last pass of the same subiteration.
     last_change: Vec<u64>,
+    /// The same per word (row after row), so that only the words next to a change are
+    /// evaluated again.
+    word_change: Vec<u64>,
 }
 
 impl Thinning {
@@ -62,6 +65,8 @@ pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
     scratch.last_change.clear();
     // As if every row had just changed, so the first pass of each subiteration sees them all.
     scratch.last_change.resize(h, 1);
+    scratch.word_change.clear();
+    scratch.word_change.resize(h * img.words_per_row(), 1);
     let mut pass = 2;
     loop {
         let mut any = false;
@@ -87,16 +92,30 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinn
     s.above.resize(wpr, 0);
     s.current.clear();
     s.current.resize(wpr, 0);
+    let words = img.words_mut();
+    let recent = |stamp: u64| stamp + 2 >= pass;
     let mut any = false;
     for y in 0..h {
-        let near_change =
-            (y.saturating_sub(1)..(y + 2).min(h)).any(|r| s.last_change[r] + 2 >= pass);
-        s.current.copy_from_slice(img.row(y as u32));
+        let rows = y.saturating_sub(1)..(y + 2).min(h);
+        let near_change = rows.clone().any(|r| recent(s.last_change[r]));
+        s.current.copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
         if near_change {
+            let (head, tail) = words.split_at_mut((y + 1) * wpr);
+            let row = &mut head[y * wpr..];
+            let below: &[u64] = if y + 1 < h { &tail[..wpr] } else { &[] };
             let mut row_changed = false;
             for i in 0..wpr {
                 let c = s.current[i];
                 if c == 0 {
+                    continue;
+                }
+                let cols = i.saturating_sub(1)..(i + 2).min(wpr);
+                let word_near_change = rows.clone().any(|r| {
+                    s.word_change[r * wpr + cols.start..r * wpr + cols.end]
+                        .iter()
+                        .any(|&stamp| recent(stamp))
+                });
+                if !word_near_change {
                     continue;
                 }
                 let (n, ne, nw) = if y > 0 {
@@ -108,18 +127,18 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinn
                 } else {
                     (0, 0, 0)
                 };
-                let (so, se, sw) = if y + 1 < h {
-                    let below = img.row(y as u32 + 1);
-                    (below[i], east(below, i, false, mask), west(below, i, false))
-                } else {
+                let (so, se, sw) = if below.is_empty() {
                     (0, 0, 0)
+                } else {
+                    (below[i], east(below, i, false, mask), west(below, i, false))
                 };
                 let e = east(&s.current, i, false, mask);
                 let w = west(&s.current, i, false);
                 let deleted = c & deletable([n, ne, e, se, so, sw, w, nw], subiteration);
                 if deleted != 0 {
                     row_changed = true;
-                    img.row_mut(y as u32)[i] &= !deleted;
+                    row[i] &= !deleted;
+                    s.word_change[y * wpr + i] = pass;
                 }
             }
             if row_changed {
@@ -173,27 +192,57 @@ fn at_least_two(t: [u64; 4]) -> u64 {
 
 /// Removes, in raster order, every pixel that has two perpendicular 4-neighbours and whose
 /// removal changes no connectivity (a "simple" pixel): what parallel thinning leaves at
-/// diagonal steps. Sequential, so that of two such pixels only one goes.
+/// diagonal steps. Sequential, so that of two such pixels only one goes. Only pixels with a
+/// vertical and a horizontal neighbour, found 64 at a time, are looked at one by one: removals
+/// never give a pixel such neighbours, so the candidates of a word can be found before its
+/// pixels are visited.
 fn remove_staircases(img: &mut BitImage) {
-    let (w, h) = img.dimensions();
+    let h = img.height() as usize;
     let wpr = img.words_per_row();
+    let mask = img.last_word_mask();
+    let words = img.words_mut();
     for y in 0..h {
         for i in 0..wpr {
-            let mut bits = img.row(y)[i];
-            while bits != 0 {
-                let b = bits.trailing_zeros();
-                bits &= bits - 1;
-                let x = i as u32 * 64 + b;
-                let nb = neighbourhood(img, x, y, w, h);
-                if STAIRCASE[nb as usize] {
-                    img.set(x, y, false);
+            let (above, rest) = words.split_at_mut(y * wpr);
+            let above: &[u64] = if y > 0 { &above[(y - 1) * wpr..] } else { &[] };
+            let (row, below) = rest.split_at_mut(wpr);
+            let below: &[u64] = if y + 1 < h { &below[..wpr] } else { &[] };
+            let vertical = above.get(i).copied().unwrap_or(0) | below.get(i).copied().unwrap_or(0);
+            let horizontal = east(row, i, false, mask) | west(row, i, false);
+            let mut candidates = row[i] & vertical & horizontal;
+            while candidates != 0 {
+                let b = candidates.trailing_zeros() as usize;
+                candidates &= candidates - 1;
+                let x = i * 64 + b;
+                if STAIRCASE[packed_neighbourhood(above, row, below, x) as usize] {
+                    row[i] &= !(1u64 << b);
                 }
             }
         }
     }
 }
 
+/// The 8 neighbours of column `x` as in [`neighbourhood`], from the packed rows above, at and
+/// below it (empty slices outside the image).
+#[inline]
+fn packed_neighbourhood(above: &[u64], row: &[u64], below: &[u64], x: usize) -> u8 {
+    let bit = |r: &[u64], xx: usize| -> u8 {
+        r.get(xx / 64).map_or(0, |&w| ((w >> (xx % 64)) & 1) as u8)
+    };
+    // x - 1 wraps to usize::MAX at the left border, which `get` reads as background.
+    let (l, r) = (x.wrapping_sub(1), x + 1);
+    bit(above, x)
+        | bit(above, r) << 1
+        | bit(row, r) << 2
+        | bit(below, r) << 3
+        | bit(below, x) << 4
+        | bit(below, l) << 5
+        | bit(row, l) << 6
+        | bit(above, l) << 7
+}
+
 /// The 8 neighbours of (x, y) as bits 0..8 = N, NE, E, SE, S, SW, W, NW.
+#[cfg(test)]
 fn neighbourhood(img: &BitImage, x: u32, y: u32, w: u32, h: u32) -> u8 {
     const OFFSETS: [(i32, i32); 8] = [
         (0, -1),
@@ -446,6 +495,61 @@ mod tests {
         // A horizontal bar thins to its middle row, over nearly its whole length.
         assert!(img.count_ones() >= 190, "{}", img.count_ones());
         assert!(img.ones().all(|(_, y)| y == 4), "{img:?}");
+    }
+
+    /// The definition, one pixel at a time on whole-image passes: Guo–Hall's rule on a copy
+    /// of the image taken before each subiteration, then staircases in raster order.
+    fn thin_by_definition(img: &mut BitImage) {
+        let (w, h) = img.dimensions();
+        loop {
+            let mut any = false;
+            for subiteration in 0..2 {
+                let before = img.clone();
+                for (x, y) in before.ones().collect::<Vec<_>>() {
+                    let nb = neighbourhood(&before, x, y, w, h);
+                    let planes: [u64; 8] = std::array::from_fn(|k| ((nb >> k) & 1) as u64);
+                    if deletable(planes, subiteration) & 1 == 1 {
+                        img.set(x, y, false);
+                        any = true;
+                    }
+                }
+            }
+            if !any {
+                break;
+            }
+        }
+        for (x, y) in img.clone().ones() {
+            if STAIRCASE[neighbourhood(img, x, y, w, h) as usize] {
+                img.set(x, y, false);
+            }
+        }
+    }
+
+    #[test]
+    fn change_tracking_thins_exactly_like_whole_image_passes() {
+        let mut scratch = Thinning::new();
+        let mut state = 7u32;
+        for (w, h) in [(150, 60), (64, 64), (70, 9)] {
+            for round in 0..3 {
+                // Random thick strokes of several widths, crossing word boundaries.
+                let mut img = BitImage::new(w, h);
+                for _ in 0..6 + round {
+                    let mut next = |m: u32| {
+                        state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                        ((state >> 16) % m) as f64
+                    };
+                    let (a, b) = ((next(w), next(h)), (next(w), next(h)));
+                    let half = 0.8 + next(5);
+                    if a != b {
+                        draw_thick_line(&mut img, a, b, half);
+                    }
+                }
+                let mut want = img.clone();
+                thin_by_definition(&mut want);
+                thin_in_place(&mut img, &mut scratch);
+                assert_eq!(img, want, "{w}x{h} round {round}");
+            }
+        }
     }
 
     #[test]
