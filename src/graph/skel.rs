@@ -618,7 +618,106 @@ impl Topology {
                 }
             }
         }
+        self.merge_close_nodes(s, width, height);
         self.join_collinear(s);
+    }
+
+    /// Makes a free end and a node closer than the merge length one node: a junction that
+    /// thinning split into pieces joined by no short chain, or a wall end left beside the
+    /// junction it belongs to. Walls between merged nodes vanish, and a wall that the merge doubles (the two
+    /// foils of a glued wall thinned apart) is kept once.
+    fn merge_close_nodes(&mut self, s: &Simplify, width: usize, height: usize) {
+        let r = s.merge_len;
+        if r <= 0.0 {
+            return;
+        }
+        self.wall_degrees();
+        let n = self.nodes.len();
+        let gw = (width as f32 / r) as usize + 1;
+        let gh = (height as f32 / r) as usize + 1;
+        let cell_of = |p: SkelNode| {
+            let cx = ((p.x.max(0.0) / r) as usize).min(gw - 1);
+            let cy = ((p.y.max(0.0) / r) as usize).min(gh - 1);
+            (cx, cy)
+        };
+        let mut head = vec![NONE; gw * gh];
+        let mut next = vec![NONE; n];
+        for (i, slot) in next.iter_mut().enumerate() {
+            if self.degree[i] > 0 {
+                let (cx, cy) = cell_of(self.nodes[i]);
+                *slot = head[cy * gw + cx];
+                head[cy * gw + cx] = i as u32;
+            }
+        }
+        self.parent.clear();
+        self.parent.extend(0..n as u32);
+        let mut merged = false;
+        for i in 0..n {
+            if self.degree[i] == 0 {
+                continue;
+            }
+            let pi = self.nodes[i];
+            let (cx, cy) = cell_of(pi);
+            for gy in cy.saturating_sub(1)..(cy + 2).min(gh) {
+                for gx in cx.saturating_sub(1)..(cx + 2).min(gw) {
+                    let mut m = head[gy * gw + gx];
+                    while m != NONE {
+                        let cand = m as usize;
+                        m = next[cand];
+                        // Only free ends: junctions and corners this close are left to the
+                        // chain-based merge of `simplify`, as small cells have real walls
+                        // barely longer.
+                        if cand <= i || (self.degree[i] != 1 && self.degree[cand] != 1) {
+                            continue;
+                        }
+                        let pm = self.nodes[cand];
+                        if (pm.x - pi.x).powi(2) + (pm.y - pi.y).powi(2) < r * r {
+                            let (ra, rb) = (self.find(i as u32), self.find(cand as u32));
+                            if ra != rb {
+                                self.parent[rb as usize] = ra;
+                                merged = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if !merged {
+            return;
+        }
+        // A merged node sits at the mean of its members; the wall fit refines it.
+        let mut sums = vec![[0f32; 3]; n];
+        for i in 0..n {
+            if self.degree[i] > 0 {
+                let root = self.find(i as u32) as usize;
+                let p = self.nodes[i];
+                sums[root][0] += p.x;
+                sums[root][1] += p.y;
+                sums[root][2] += 1.0;
+            }
+        }
+        for (node, sum) in self.nodes.iter_mut().zip(&sums) {
+            if sum[2] > 1.0 {
+                *node = SkelNode {
+                    x: sum[0] / sum[2],
+                    y: sum[1] / sum[2],
+                };
+            }
+        }
+        let mut seen = std::collections::HashSet::new();
+        for wi in 0..self.walls.len() {
+            if !self.walls[wi].alive {
+                continue;
+            }
+            let (a, b) = (self.find(self.walls[wi].a), self.find(self.walls[wi].b));
+            let w = &mut self.walls[wi];
+            w.a = a;
+            w.b = b;
+            if a == b || !seen.insert((a.min(b), a.max(b))) {
+                w.alive = false;
+            }
+        }
+        self.wall_degrees();
     }
 
     fn wall_degrees(&mut self) {
