@@ -3,7 +3,7 @@
 //! belong to one node, joins chains through nodes of degree two, and splits each chain at its
 //! corners so that every piece is one straight wall.
 
-use crate::vision::binary::{BitImage, BitIter};
+use crate::vision::binary::{east, west, BitImage, BitIter};
 
 const NONE: u32 = u32::MAX;
 
@@ -76,14 +76,65 @@ fn is_set(words: &[u64], p: usize) -> bool {
 }
 
 /// The 8-neighbour pattern of pixel `p` as a byte, bit i = neighbour i of
-/// [`neighbour_offsets`].
+/// [`neighbour_offsets`]. Away from word edges the three bits of each row come with one shift.
 #[inline]
-fn pattern(words: &[u64], p: usize, offs: &[isize; 8]) -> u8 {
+fn pattern(words: &[u64], offs: &[isize; 8], p: usize) -> u8 {
+    let wpr = (offs[4] / 64) as usize;
+    let (wi, b) = (p / 64, p % 64);
+    if (1..63).contains(&b) {
+        let triple = |w: u64| ((w >> (b - 1)) & 7) as usize;
+        let rows = triple(words[wi - wpr]) | triple(words[wi]) << 3 | triple(words[wi + wpr]) << 6;
+        return PATTERN[rows];
+    }
     let mut m = 0u8;
     for (i, &o) in offs.iter().enumerate() {
         m |= (is_set(words, (p as isize + o) as usize) as u8) << i;
     }
     m
+}
+
+/// [`pattern`] of a 3×3 block given as bits (west, centre, east) of the row above (bits 0–2),
+/// the pixel's row (3–5) and the row below (6–8).
+static PATTERN: [u8; 512] = pattern_table();
+
+const fn pattern_table() -> [u8; 512] {
+    // Block bit of each neighbour N, NE, E, SE, S, SW, W, NW.
+    const BLOCK_BIT: [usize; 8] = [1, 2, 5, 8, 7, 6, 3, 0];
+    let mut table = [0u8; 512];
+    let mut rows = 0;
+    while rows < 512 {
+        let mut k = 0;
+        while k < 8 {
+            table[rows] |= (((rows >> BLOCK_BIT[k]) & 1) as u8) << k;
+            k += 1;
+        }
+        rows += 1;
+    }
+    table
+}
+
+/// Of the pixels in `word` (word `i` of a packed row between the rows `above` and `below`),
+/// those with exactly two 8-neighbours: the inside of a chain, which the junction search skips.
+#[inline]
+fn two_neighbours(above: &[u64], row: &[u64], below: &[u64], i: usize) -> u64 {
+    let planes = [
+        above[i],
+        east(above, i, false, u64::MAX),
+        east(row, i, false, u64::MAX),
+        east(below, i, false, u64::MAX),
+        below[i],
+        west(below, i, false),
+        west(row, i, false),
+        west(above, i, false),
+    ];
+    // A saturating bit-sliced counter: exactly one, exactly two, three or more.
+    let (mut one, mut two, mut many) = (0u64, 0u64, 0u64);
+    for p in planes {
+        many |= two & p;
+        two = (two & !p) | (one & p);
+        one = (one & !p) | (!(one | two | many) & p);
+    }
+    row[i] & two
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -135,18 +186,26 @@ impl Topology {
         self.node_pixel_start.clear();
         self.chain.clear();
         self.edges.clear();
-        let count = |p: usize| pattern(words, p, &offs).count_ones();
-        // Junction clusters: 8-connected groups of pixels with three or more neighbours.
+        let count = |p: usize| pattern(words, &offs, p).count_ones();
+        let wpr = skel.words_per_row();
+        // Junction clusters: 8-connected groups of pixels with three or more neighbours. The
+        // frame is clear, so only rows 1..h-1 hold pixels and every pixel has rows around it.
         for (i, &word) in words.iter().enumerate() {
-            for b in BitIter(word) {
+            if word == 0 {
+                continue;
+            }
+            let (y, k) = (i / wpr, i % wpr);
+            let (above, row, below) = (
+                &words[(y - 1) * wpr..y * wpr],
+                &words[y * wpr..(y + 1) * wpr],
+                &words[(y + 1) * wpr..(y + 2) * wpr],
+            );
+            for b in BitIter(word & !two_neighbours(above, row, below, k)) {
                 let p = i * 64 + b as usize;
                 if self.label[p] != NONE {
                     continue;
                 }
                 let c = count(p);
-                if c == 2 {
-                    continue;
-                }
                 let id = self.node_sum.len() as u32;
                 self.node_pixel_start.push(self.node_pixels.len() as u32);
                 let mut sum = [0f64; 3];
@@ -245,10 +304,14 @@ impl Topology {
             let steps = self.chain.len() - start;
             let mut next = NONE as usize;
             let mut reached = NONE;
+            let around = pattern(words, offs, cur);
             // 4-neighbours first so a diagonal shortcut never skips a chain pixel.
             for &k in &[0usize, 2, 4, 6, 1, 3, 5, 7] {
+                if (around >> k) & 1 == 0 {
+                    continue;
+                }
                 let r = (cur as isize + offs[k]) as usize;
-                if r == prev || !is_set(words, r) {
+                if r == prev {
                     continue;
                 }
                 let lr = self.label[r];
@@ -822,5 +885,41 @@ impl Topology {
             pair[v as usize] = [NONE; 2];
         }
         self.wall_degrees();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn packed_patterns_and_chain_masks_match_pixel_lookups() {
+        // Random pixels on a frame-cleared 200×6 image, so words edges are crossed.
+        let (w, h) = (200u32, 6u32);
+        let mut img = BitImage::new(w, h);
+        let mut state = 99u32;
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                img.set(x, y, (state >> 16) % 3 == 0);
+            }
+        }
+        let wpr = img.words_per_row();
+        let offs = neighbour_offsets(wpr * 64);
+        let words = img.words();
+        for y in 1..h as usize - 1 {
+            for x in 1..w as usize - 1 {
+                let p = y * wpr * 64 + x;
+                let mut want = 0u8;
+                for (k, &o) in offs.iter().enumerate() {
+                    want |= (is_set(words, (p as isize + o) as usize) as u8) << k;
+                }
+                assert_eq!(pattern(words, &offs, p), want, "({x},{y})");
+                let rows = |r: usize| &words[r * wpr..(r + 1) * wpr];
+                let two = two_neighbours(rows(y - 1), rows(y), rows(y + 1), x / 64);
+                let centre = img.get(x as u32, y as u32);
+                assert_eq!((two >> (x % 64)) & 1 == 1, centre && want.count_ones() == 2);
+            }
+        }
     }
 }

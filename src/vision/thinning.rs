@@ -15,12 +15,12 @@ use super::binary::{east, west, BitImage};
 pub struct Thinning {
     above: Vec<u64>,
     current: Vec<u64>,
-    /// The pass in which each row last lost a pixel: a pixel's fate can only change when its
-    /// neighbourhood changed since the last pass of the same subiteration.
-    last_change: Vec<u64>,
-    /// The same per word (row after row), so that only the words next to a change are
-    /// evaluated again.
-    word_change: Vec<u64>,
+    /// Per row, bit `min(i, 63)` marks that word `i` lost a pixel in the last pass, the pass
+    /// before, and the current pass: a pixel's fate can only change when its neighbourhood
+    /// changed since the last pass of the same subiteration.
+    changed_last: Vec<u64>,
+    changed_before: Vec<u64>,
+    changed_now: Vec<u64>,
 }
 
 impl Thinning {
@@ -62,17 +62,21 @@ pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
     if h == 0 || img.width() == 0 {
         return;
     }
-    scratch.last_change.clear();
-    // As if every row had just changed, so the first pass of each subiteration sees them all.
-    scratch.last_change.resize(h, 1);
-    scratch.word_change.clear();
-    scratch.word_change.resize(h * img.words_per_row(), 1);
-    let mut pass = 2;
+    // As if every word had just changed, so the first pass of each subiteration sees them all.
+    for marks in [&mut scratch.changed_last, &mut scratch.changed_before] {
+        marks.clear();
+        marks.resize(h, u64::MAX);
+    }
+    scratch.changed_now.clear();
+    scratch.changed_now.resize(h, 0);
     loop {
         let mut any = false;
         for subiteration in 0..2 {
-            any |= guo_hall_pass(img, subiteration, pass, scratch);
-            pass += 1;
+            any |= guo_hall_pass(img, subiteration, scratch);
+            let s = &mut *scratch;
+            std::mem::swap(&mut s.changed_before, &mut s.changed_last);
+            std::mem::swap(&mut s.changed_last, &mut s.changed_now);
+            s.changed_now.fill(0);
         }
         if !any {
             break;
@@ -84,7 +88,7 @@ pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
 /// One parallel Guo–Hall subiteration; returns whether any pixel was deleted. Deletions are
 /// decided on the image as it was before the pass, so the originals of the row above and of
 /// the current row are kept aside while rows are rewritten in place.
-fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinning) -> bool {
+fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> bool {
     let h = img.height() as usize;
     let wpr = img.words_per_row();
     let mask = img.last_word_mask();
@@ -93,29 +97,21 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinn
     s.current.clear();
     s.current.resize(wpr, 0);
     let words = img.words_mut();
-    let recent = |stamp: u64| stamp + 2 >= pass;
+    let recent = |r: usize| s.changed_last[r] | s.changed_before[r];
     let mut any = false;
     for y in 0..h {
-        let rows = y.saturating_sub(1)..(y + 2).min(h);
-        let near_change = rows.clone().any(|r| recent(s.last_change[r]));
+        let near = (y.saturating_sub(1)..(y + 2).min(h)).fold(0, |m, r| m | recent(r));
         s.current.copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
-        if near_change {
+        if near != 0 {
+            // Words whose 3×3 block of words holds a recent change.
+            let dirty = near | near << 1 | near >> 1;
             let (head, tail) = words.split_at_mut((y + 1) * wpr);
             let row = &mut head[y * wpr..];
             let below: &[u64] = if y + 1 < h { &tail[..wpr] } else { &[] };
-            let mut row_changed = false;
+            let mut row_changes = 0u64;
             for i in 0..wpr {
                 let c = s.current[i];
-                if c == 0 {
-                    continue;
-                }
-                let cols = i.saturating_sub(1)..(i + 2).min(wpr);
-                let word_near_change = rows.clone().any(|r| {
-                    s.word_change[r * wpr + cols.start..r * wpr + cols.end]
-                        .iter()
-                        .any(|&stamp| recent(stamp))
-                });
-                if !word_near_change {
+                if c == 0 || (dirty >> i.min(63)) & 1 == 0 {
                     continue;
                 }
                 let (n, ne, nw) = if y > 0 {
@@ -136,13 +132,12 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, pass: u64, s: &mut Thinn
                 let w = west(&s.current, i, false);
                 let deleted = c & deletable([n, ne, e, se, so, sw, w, nw], subiteration);
                 if deleted != 0 {
-                    row_changed = true;
                     row[i] &= !deleted;
-                    s.word_change[y * wpr + i] = pass;
+                    row_changes |= 1 << i.min(63);
                 }
             }
-            if row_changed {
-                s.last_change[y] = pass;
+            if row_changes != 0 {
+                s.changed_now[y] = row_changes;
                 any = true;
             }
         }
