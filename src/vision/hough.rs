@@ -74,16 +74,24 @@ const ROUNDER: f32 = 12_582_912.0;
 /// Largest |ρ| in bins that [`ROUNDER`] rounds exactly.
 const ROUNDER_RANGE: f32 = 4_194_304.0;
 
+/// Per-angle tables of a frame size and parameters.
+#[derive(Debug, Default, Clone)]
+struct Tables {
+    /// cos θ / ρ and sin θ / ρ as `f32`, as OpenCV's table holds them, so that every pixel
+    /// votes in the same bins as in OpenCV.
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// Where the angle's row of ρ bins starts in the accumulator, minus its lowest ρ and
+    /// minus the bits of [`ROUNDER`], so a bin's index is the rounded sum's bits plus this.
+    row_offset: Vec<i32>,
+    /// Whether the CPU has AVX2 (for [`bins_of`]).
+    avx2: bool,
+}
+
 /// The transform with its reusable buffers: accumulator, pixel list, trig tables and mask.
 #[derive(Debug, Default, Clone)]
 pub struct Hough {
-    /// Per angle: cos θ / ρ and sin θ / ρ as `f32`, as OpenCV's table holds them, so that
-    /// every pixel votes in the same bins as in OpenCV.
-    cos: Vec<f32>,
-    sin: Vec<f32>,
-    /// Per angle: where its row of ρ bins starts in the accumulator, minus its lowest ρ and
-    /// minus the bits of [`ROUNDER`], so a bin's index is the rounded sum's bits plus this.
-    row_offset: Vec<i32>,
+    tables: Tables,
     /// Length of the accumulator: the bins of all rows (each spans only the ρ the frame's
     /// pixels can reach), rounded up to a power of two.
     bins_total: usize,
@@ -189,8 +197,73 @@ fn vote<T: Bin>(acc: &mut [T], bins: &[u32], counts: &mut [T], threshold: i32) -
 #[inline]
 fn unvote<T: Bin>(acc: &mut [T], bins: &[u32]) {
     let mask = acc.len() - 1;
-    for &b in bins {
+    let mut quads = bins.chunks_exact(4);
+    for b in &mut quads {
+        for &bin in b {
+            acc[bin as usize & mask].unvote();
+        }
+    }
+    for &b in quads.remainder() {
         acc[b as usize & mask].unvote();
+    }
+}
+
+/// Fills `bins` with the accumulator index of pixel (x, y)'s bin at each angle; with `avx2`
+/// (only when the CPU has it) eight angles per instruction instead of SSE2's four.
+#[inline]
+fn bins_of(t: &Tables, bins: &mut [u32], x: i32, y: i32) {
+    #[cfg(target_arch = "x86_64")]
+    if t.avx2 {
+        // SAFETY: `avx2` is set only when the running CPU has AVX2.
+        unsafe { bins_of_avx2(t, bins, x, y) };
+        return;
+    }
+    bins_of_portable(t, bins, x, y);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn bins_of_avx2(t: &Tables, bins: &mut [u32], x: i32, y: i32) {
+    bins_of_portable(t, bins, x, y);
+}
+
+#[inline(always)]
+fn bins_of_portable(t: &Tables, bins: &mut [u32], x: i32, y: i32) {
+    let (xf, yf) = (x as f32, y as f32);
+    for (((bin, &c), &s), &offset) in bins.iter_mut().zip(&t.cos).zip(&t.sin).zip(&t.row_offset) {
+        // Same float expression as OpenCV's `cvRound(j * cos + i * sin)` (Rust never fuses
+        // the multiply and add, so the rounding matches too).
+        let rounded = (xf * c + yf * s + ROUNDER).to_bits() as i32;
+        *bin = rounded.wrapping_add(offset) as u32;
+    }
+}
+
+/// The walk's view of the remaining pixels: the mask's words, read and cleared without
+/// `BitImage::get`'s coordinate checks (the walk has checked the coordinates already).
+struct Remaining<'a> {
+    words: &'a mut [u64],
+    words_per_row: usize,
+}
+
+impl Remaining<'_> {
+    #[inline]
+    fn word(x: i32, y: i32, words_per_row: usize) -> (usize, u64) {
+        (
+            y as usize * words_per_row + (x as usize >> 6),
+            1u64 << (x & 63),
+        )
+    }
+
+    #[inline]
+    fn has(&self, x: i32, y: i32) -> bool {
+        let (i, bit) = Self::word(x, y, self.words_per_row);
+        self.words[i] & bit != 0
+    }
+
+    #[inline]
+    fn remove(&mut self, x: i32, y: i32) {
+        let (i, bit) = Self::word(x, y, self.words_per_row);
+        self.words[i] &= !bit;
     }
 }
 
@@ -210,12 +283,12 @@ impl Hough {
             let theta = p.theta_deg.to_radians() as f32;
             let numangle =
                 ((std::f64::consts::PI / theta as f64).round_ties_even() as usize).max(1);
-            self.cos.clear();
-            self.sin.clear();
+            self.tables.cos.clear();
+            self.tables.sin.clear();
             for n in 0..numangle {
                 let a = n as f64 * theta as f64;
-                self.cos.push((a.cos() * irho as f64) as f32);
-                self.sin.push((a.sin() * irho as f64) as f32);
+                self.tables.cos.push((a.cos() * irho as f64) as f32);
+                self.tables.sin.push((a.sin() * irho as f64) as f32);
             }
             // Rounding is monotonic, so each angle's extreme bins are at frame corners.
             let (xm, ym) = ((width - 1) as f32, (height - 1) as f32);
@@ -224,9 +297,9 @@ impl Hough {
                 self.table_for = None;
                 return false;
             }
-            self.row_offset.clear();
+            self.tables.row_offset.clear();
             let mut start = 0i64;
-            for (&c, &s) in self.cos.iter().zip(&self.sin) {
+            for (&c, &s) in self.tables.cos.iter().zip(&self.tables.sin) {
                 let rho_at = |x: f32, y: f32| (x * c + y * s + ROUNDER).to_bits() as i64;
                 let corners = [
                     rho_at(0.0, 0.0),
@@ -235,7 +308,7 @@ impl Hough {
                     rho_at(xm, ym),
                 ];
                 let (lo, hi) = (corners.iter().min().unwrap(), corners.iter().max().unwrap());
-                self.row_offset.push((start - lo) as i32);
+                self.tables.row_offset.push((start - lo) as i32);
                 start += hi - lo + 1;
             }
             if start > i32::MAX as i64 {
@@ -244,6 +317,10 @@ impl Hough {
             }
             self.bins_total = (start as usize).next_power_of_two();
             self.table_for = Some(key);
+            #[cfg(target_arch = "x86_64")]
+            {
+                self.tables.avx2 = std::arch::is_x86_feature_detected!("avx2");
+            }
         }
         // A bin counts pixels within ρ of one line: per column (or row) at most
         // ⌊ρ·√2⌋ + 2 of them, and each pixel votes and unvotes at most once.
@@ -256,23 +333,6 @@ impl Hough {
             self.wide.resize(self.bins_total, 0);
         }
         true
-    }
-
-    /// Fills `pixel_bins` with the accumulator index of pixel (x, y)'s bin at each angle.
-    #[inline]
-    fn bins_of(&mut self, x: i32, y: i32) {
-        let (xf, yf) = (x as f32, y as f32);
-        for (((bin, &c), &s), &offset) in self
-            .pixel_bins
-            .iter_mut()
-            .zip(&self.cos)
-            .zip(&self.sin)
-            .zip(&self.row_offset)
-        {
-            // Same float expression as OpenCV's `cvRound(j * cos + i * sin)`.
-            let rounded = (xf * c + yf * s + ROUNDER).to_bits() as i32;
-            *bin = rounded.wrapping_add(offset) as u32;
-        }
     }
 
     /// Finds line segments among the foreground pixels of `img`, replacing the contents of
@@ -305,9 +365,9 @@ impl Hough {
             );
             return;
         }
-        self.pixel_bins.resize(self.cos.len(), 0);
-        self.counts16.resize(self.cos.len(), 0);
-        self.counts32.resize(self.cos.len(), 0);
+        self.pixel_bins.resize(self.tables.cos.len(), 0);
+        self.counts16.resize(self.tables.cos.len(), 0);
+        self.counts32.resize(self.tables.cos.len(), 0);
         self.mask.copy_from(img);
         self.points.clear();
         self.points.extend(img.ones());
@@ -318,6 +378,11 @@ impl Hough {
         let (w, h) = (width as i32, height as i32);
         let narrow = !self.narrow.is_empty();
         let half = 1i32 << (SHIFT - 1);
+        let words_per_row = self.mask.words_per_row();
+        let mut remaining = Remaining {
+            words: self.mask.words_mut(),
+            words_per_row,
+        };
 
         let mut count = self.points.len();
         while count > 0 {
@@ -326,11 +391,11 @@ impl Hough {
             self.points[idx] = self.points[count - 1];
             count -= 1;
             // A pixel already walked over by an earlier line has left the image.
-            if !self.mask.get(px, py) {
+            if !remaining.has(px as i32, py as i32) {
                 continue;
             }
             let (x, y) = (px as i32, py as i32);
-            self.bins_of(x, y);
+            bins_of(&self.tables, &mut self.pixel_bins, x, y);
             let strongest = if narrow {
                 vote(
                     &mut self.narrow,
@@ -352,7 +417,7 @@ impl Hough {
 
             // Walk along the line direction (−sin, cos), stepping one pixel along the major
             // axis and a fixed-point fraction along the other, in OpenCV's float arithmetic.
-            let (a, b) = (-self.sin[best], self.cos[best]);
+            let (a, b) = (-self.tables.sin[best], self.tables.cos[best]);
             let x_major = a.abs() > b.abs();
             let one = (1i32 << SHIFT) as f32;
             let (x0, y0, dx0, dy0) = if x_major {
@@ -380,7 +445,7 @@ impl Hough {
                     if !inside((jx, iy)) {
                         break;
                     }
-                    if self.mask.get(jx as u32, iy as u32) {
+                    if remaining.has(jx, iy) {
                         gap = 0;
                         *end = (jx, iy);
                     } else {
@@ -405,16 +470,16 @@ impl Hough {
                     if !inside((jx, iy)) {
                         break;
                     }
-                    if self.mask.get(jx as u32, iy as u32) {
+                    if remaining.has(jx, iy) {
                         if good {
-                            self.bins_of(jx, iy);
+                            bins_of(&self.tables, &mut self.pixel_bins, jx, iy);
                             if narrow {
                                 unvote(&mut self.narrow, &self.pixel_bins);
                             } else {
                                 unvote(&mut self.wide, &self.pixel_bins);
                             }
                         }
-                        self.mask.set(jx as u32, iy as u32, false);
+                        remaining.remove(jx, iy);
                     }
                     if (jx, iy) == end {
                         break;
@@ -548,6 +613,39 @@ mod tests {
             a.iter().any(|s| near(s, (5.0, 90.0), (95.0, 60.0), 3.0)),
             "{a:?}"
         );
+    }
+
+    #[test]
+    fn coarse_rho_uses_32_bit_bins_and_still_finds_lines() {
+        // ρ = 5 px on a 4000 px wide frame lets a bin collect more pixels than 16 bits
+        // can count.
+        let mut img = BitImage::new(4000, 40);
+        draw(&mut img, (20, 30), (3980, 30));
+        draw(&mut img, (100, 8), (3000, 8));
+        let params = HoughParams {
+            rho: 5.0,
+            threshold: 40,
+            min_line_length: 40,
+            max_line_gap: 2,
+            ..HoughParams::default()
+        };
+        let mut hough = Hough::new();
+        let mut out = Vec::new();
+        hough.segments(&img, &params, &mut out);
+        assert!(!hough.wide.is_empty() && hough.narrow.is_empty());
+        assert!(
+            out.iter()
+                .any(|s| near(s, (20.0, 30.0), (3980.0, 30.0), 3.0)),
+            "{out:?}"
+        );
+        assert!(
+            out.iter()
+                .any(|s| near(s, (100.0, 8.0), (3000.0, 8.0), 3.0)),
+            "{out:?}"
+        );
+        // The default ρ counts in 16 bits.
+        hough.segments(&img, &HoughParams::default(), &mut out);
+        assert!(hough.wide.is_empty() && !hough.narrow.is_empty());
     }
 
     #[test]
