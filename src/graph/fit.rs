@@ -102,8 +102,10 @@ pub fn sample_run(
     for v in out.iter_mut() {
         let i = (fy >> 8) as usize * width + (fx >> 8) as usize;
         let (wx, wy) = (fx & 255, fy & 255);
-        let (a, b) = (img[i] as i32, img[i + 1] as i32);
-        let (c, d) = (img[i + width] as i32, img[i + width + 1] as i32);
+        // One bounds check for the 2×2 neighbourhood.
+        let quad = &img[i..i + width + 2];
+        let (a, b) = (quad[0] as i32, quad[1] as i32);
+        let (c, d) = (quad[width] as i32, quad[width + 1] as i32);
         let top = (a << 8) + (b - a) * wx;
         let bottom = (c << 8) + (d - c) * wx;
         *v = ((top << 8) + (bottom - top) * wy) as f32 * (1.0 / 65536.0);
@@ -118,6 +120,10 @@ pub fn sample_run(
 /// by the count of profiles (tried on the dev set: stride 1 gives the same RMS within 0.005
 /// px at twice the cost).
 const PROFILE_STRIDE: f32 = 2.0;
+
+/// Most profiles per wall: past a dozen the line's position no longer improves (walls of
+/// large cells get a longer stride).
+const MAX_PROFILES: usize = 16;
 
 /// Fits every wall of `topo` on the ridge of `gray` (`bright`: walls brighter than their
 /// surroundings). `lines` gets one entry per wall.
@@ -186,9 +192,10 @@ pub fn fit_walls(
         let (nx, ny) = (-uy, ux);
         scratch.clear();
         let mut contrast_sum = 0f32;
-        // Profiles centred on the sampled span, at least two of them.
-        let count = (((s1 - s0) / PROFILE_STRIDE).floor() as usize + 1).max(2);
-        let stride = if count > 2 { PROFILE_STRIDE } else { s1 - s0 };
+        // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
+        let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
+        let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
+        let stride = if count > 2 { stride } else { s1 - s0 };
         let first = 0.5 * (s0 + s1) - 0.5 * (count - 1) as f32 * stride;
         let reach = half_steps as f32;
         for i in 0..count {
@@ -274,8 +281,18 @@ pub fn ridge_centre(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
     if peak_i == 0 || peak_i == n - 1 {
         return None;
     }
-    let low = |s: &[f32]| s.iter().cloned().fold(f32::MAX, f32::min);
-    let base = low(&profile[..peak_i]).max(low(&profile[peak_i + 1..]));
+    let (mut left_low, mut right_low) = (peak, peak);
+    for &v in &profile[..peak_i] {
+        if v < left_low {
+            left_low = v;
+        }
+    }
+    for &v in &profile[peak_i + 1..] {
+        if v < right_low {
+            right_low = v;
+        }
+    }
+    let base = left_low.max(right_low);
     let height = peak - base;
     if height < min_contrast {
         return None;
