@@ -230,8 +230,25 @@ impl Decoder {
         match frame.format {
             PixelFormat::Grey => out.as_mut().copy_from_slice(data),
             PixelFormat::Yuyv => {
-                for (dst, pair) in out.as_mut().iter_mut().zip(data.chunks_exact(2)) {
-                    *dst = pair[0];
+                // Sixteen pixels per step as 16-bit words cut to their low (Y) byte: written
+                // so, with fixed-size arrays, the compiler packs them with vector instructions
+                // (SSE2 pand + packuswb) instead of moving one byte at a time.
+                let mut dst = out.as_mut().chunks_exact_mut(16);
+                let mut src = data.chunks_exact(32);
+                for (d, s) in (&mut dst).zip(&mut src) {
+                    let d: &mut [u8; 16] = d.try_into().expect("16-byte chunk");
+                    let s: &[u8; 32] = s.try_into().expect("32-byte chunk");
+                    let mut words = [0u16; 16];
+                    for (i, w) in words.iter_mut().enumerate() {
+                        *w = u16::from_le_bytes([s[2 * i], s[2 * i + 1]]);
+                    }
+                    for (y, w) in d.iter_mut().zip(words) {
+                        *y = w as u8;
+                    }
+                }
+                let rest = src.remainder().chunks_exact(2);
+                for (d, pair) in dst.into_remainder().iter_mut().zip(rest) {
+                    *d = pair[0];
                 }
             }
             PixelFormat::Rgb24 => {
@@ -502,6 +519,20 @@ mod tests {
         for format in [PixelFormat::Grey, PixelFormat::Yuyv, PixelFormat::Rgb24] {
             let frame = raw(format, 24, 10, encode(&gray, format));
             assert_eq!(frame.to_gray().unwrap(), gray, "{format}");
+        }
+    }
+
+    #[test]
+    fn yuyv_gives_every_y_byte_whatever_the_frame_length() {
+        // Lengths around the 16-pixel step, so both the shuffled part and the rest are used.
+        for (w, h) in [(2, 1), (8, 2), (16, 1), (18, 5), (34, 3), (64, 7)] {
+            let data: Vec<u8> = (0..w * h * 2).map(|i| (i * 37 % 251) as u8).collect();
+            let mut out = GrayImage::new(0, 0);
+            Decoder::new()
+                .decode(&raw(PixelFormat::Yuyv, w, h, data.clone()), &mut out)
+                .unwrap();
+            let want: Vec<u8> = data.iter().step_by(2).copied().collect();
+            assert_eq!(out.as_raw(), &want, "{w}x{h}");
         }
     }
 

@@ -224,8 +224,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         for (frame, gray) in &frames {
             for &format in &args.pipeline_formats {
                 let dir = scratch.join(format!("{}-{}", recordings.len(), format.name()));
-                write_recording(&dir, gray, format)?;
-                recordings.push((frame.clone(), gray.width(), gray.height(), format, dir));
+                let bytes = write_recording(&dir, gray, format)?;
+                recordings.push((
+                    frame.clone(),
+                    gray.width(),
+                    gray.height(),
+                    format,
+                    dir,
+                    bytes,
+                ));
             }
         }
         drop(frames);
@@ -236,7 +243,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .map(|&w| (Some(w), args.pipeline_frames))
             .chain((args.overhead_frames > 0).then_some((None, args.overhead_frames)));
         let runs: Vec<(Option<usize>, u64)> = runs.collect();
-        for (frame, width, height, format, dir) in &recordings {
+        for (frame, width, height, format, dir, bytes) in &recordings {
             for &(workers, count) in &runs {
                 let run = replay_recording(&config, dir, workers, count, fps)?;
                 let line = PipelineFigures {
@@ -258,7 +265,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                     capture_to_sink_p50_ms: run.stats.capture_to_sink_ms.p50,
                     capture_to_sink_p99_ms: run.stats.capture_to_sink_ms.p99,
                     decode_p50_ms: run.stats.decode_ms.p50,
-                    cpu_ms_per_frame: run.cpu_seconds * 1e3 / run.stats.frames_in.max(1) as f64,
+                    frame_bytes: *bytes,
+                    cpu_ms_per_result: run.cpu_seconds * 1e3 / run.stats.frames_out.max(1) as f64,
                     rss_kb: run.rss,
                 };
                 if args.json {
@@ -329,9 +337,11 @@ pub struct PipelineFigures {
     pub capture_to_sink_p50_ms: f64,
     pub capture_to_sink_p99_ms: f64,
     pub decode_p50_ms: f64,
-    /// CPU time (every thread, user + system) per frame taken from the source: reading the
-    /// frame file, decoding, detection, channel hops, ordering.
-    pub cpu_ms_per_frame: f64,
+    /// Bytes of one recorded frame (MJPEG: compressed), what reading and decoding work on.
+    pub frame_bytes: u64,
+    /// CPU time (every thread, user + system) per result delivered: reading the frame file,
+    /// decoding, detection, channel hops, ordering (and reading frames that were dropped).
+    pub cpu_ms_per_result: f64,
     pub rss_kb: RssFigures,
 }
 
@@ -344,11 +354,12 @@ impl PipelineFigures {
         };
         let mb = |kb: u64| kb as f64 / 1024.0;
         format!(
-            "pipeline {} {}x{} {} recipe {}, {} workers, {offered}: {} in, {} out, {} dropped, {} bad, {:.1} frames/s out, capture-to-sink p50 {:.1} ms p99 {:.1} ms, decode p50 {:.2} ms, CPU {:.2} ms/frame; RSS {:.1} MB after warm-up, {:.1} MB at the end (growth {:+.1} MB), peak {:.1} MB",
+            "pipeline {} {}x{} {} ({} kB/frame) recipe {}, workers {}, {offered}: {} in, {} out, {} dropped, {} bad, {:.1} frames/s out, capture-to-sink p50 {:.1} ms p99 {:.1} ms, decode p50 {:.2} ms, CPU {:.2} ms/result; RSS {:.1} MB after warm-up, {:.1} MB at the end (growth {:+.1} MB), peak {:.1} MB",
             self.frame,
             self.width,
             self.height,
             self.format,
+            self.frame_bytes / 1024,
             self.recipe,
             self.workers,
             self.frames_in,
@@ -359,7 +370,7 @@ impl PipelineFigures {
             self.capture_to_sink_p50_ms,
             self.capture_to_sink_p99_ms,
             self.decode_p50_ms,
-            self.cpu_ms_per_frame,
+            self.cpu_ms_per_result,
             mb(self.rss_kb.after_warm_up),
             mb(self.rss_kb.end),
             mb(self.rss_kb.end) - mb(self.rss_kb.after_warm_up),
@@ -373,9 +384,10 @@ impl PipelineFigures {
 pub struct RssFigures {
     /// At a tenth of the run, once buffers, thread stacks and allocator arenas exist.
     pub after_warm_up: u64,
-    /// The last sample.
+    /// The last sample taken while the pipeline ran.
     pub end: u64,
-    /// The largest sample.
+    /// The kernel's peak resident set (VmHWM, reset before the run), or the largest sample
+    /// when that cannot be reset.
     pub peak: u64,
 }
 
@@ -395,21 +407,25 @@ fn tempfile_dir() -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-/// A one-frame recording of `gray` encoded as a camera sending `format` would.
-fn write_recording(dir: &Path, gray: &image::GrayImage, format: PixelFormat) -> anyhow::Result<()> {
+/// A one-frame recording of `gray` encoded as a camera sending `format` would; returns the
+/// frame's size in bytes.
+fn write_recording(
+    dir: &Path,
+    gray: &image::GrayImage,
+    format: PixelFormat,
+) -> anyhow::Result<u64> {
     let mut writer = crate::recording::Writer::create(dir)?;
-    writer.write(
-        &RawFrame {
-            seq: 0,
-            timestamp_us: 0,
-            format,
-            width: gray.width(),
-            height: gray.height(),
-            data: crate::frame::encode(gray, format),
-        },
-        None,
-    )?;
-    writer.finish()
+    let frame = RawFrame {
+        seq: 0,
+        timestamp_us: 0,
+        format,
+        width: gray.width(),
+        height: gray.height(),
+        data: crate::frame::encode(gray, format),
+    };
+    writer.write(&frame, None)?;
+    writer.finish()?;
+    Ok(frame.data.len() as u64)
 }
 
 /// Resident set size of this process now, kB (`VmRSS`).
@@ -472,17 +488,25 @@ pub fn replay_recording(
         period: fps.map(|f| Duration::from_secs_f64(1.0 / f)),
         due: Instant::now(),
     };
+    // Memory freed by earlier runs goes back to the system first, so this run's figures are
+    // its own. SAFETY: malloc_trim only releases free heap pages.
+    #[cfg(target_env = "gnu")]
+    unsafe {
+        libc::malloc_trim(0);
+    }
+    // The kernel's peak (VmHWM) restarts from the current RSS, so after the run it is this
+    // run's peak, spikes between two samples included.
+    let hwm_reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();
     // Memory is sampled on a thread of its own while the pipeline runs.
     let done = Arc::new(AtomicBool::new(false));
     let sampler = {
         let done = done.clone();
         std::thread::spawn(move || {
-            let mut samples = Vec::new();
+            let mut samples = vec![rss_kb()];
             while !done.load(Ordering::Relaxed) {
                 samples.push(rss_kb());
                 std::thread::sleep(Duration::from_millis(100));
             }
-            samples.push(rss_kb());
             samples
         })
     };
@@ -500,7 +524,12 @@ pub fn replay_recording(
         rss: RssFigures {
             after_warm_up: samples[samples.len() / 10],
             end: *samples.last().unwrap_or(&0),
-            peak: samples.iter().copied().max().unwrap_or(0),
+            peak: samples
+                .iter()
+                .copied()
+                .chain(peak_rss_kb().filter(|_| hwm_reset))
+                .max()
+                .unwrap_or(0),
         },
     })
 }
