@@ -12,6 +12,7 @@
 
 pub mod border;
 pub mod fit;
+pub mod level;
 pub mod ridge;
 pub mod skel;
 pub mod thin;
@@ -103,6 +104,7 @@ impl GraphParams {
 /// The `graph` recipe with its scratch buffers, reused from frame to frame.
 pub struct GraphDetector {
     params: GraphParams,
+    level_scratch: level::LevelScratch,
     smooth_tmp: Vec<u16>,
     smoothed: Vec<u8>,
     vote_rows: Vec<u8>,
@@ -123,6 +125,7 @@ impl GraphDetector {
     pub fn new(params: &GraphParams) -> GraphDetector {
         GraphDetector {
             params: params.clone(),
+            level_scratch: level::LevelScratch::default(),
             smooth_tmp: Vec::new(),
             smoothed: Vec::new(),
             vote_rows: Vec::new(),
@@ -165,9 +168,11 @@ impl Detect for GraphDetector {
         let bright = ridge::walls_are_bright(&self.smoothed, w, h, d, &mut self.vote_rows);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
-        let otsu = ridge::otsu_nonzero(&self.response) as f64;
         // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
         let noise = ridge::noise_sigma(&self.smoothed, w, h);
+        let floor = p.min_contrast.max(p.noise_factor * noise).min(255.0) as u8;
+        level::raise_weak_regions(&mut self.response, w, h, floor, &mut self.level_scratch);
+        let otsu = ridge::otsu_nonzero(&self.response) as f64;
         let level = (otsu * p.threshold_scale)
             .max(p.min_contrast)
             .max(p.noise_factor * noise)
