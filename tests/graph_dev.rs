@@ -175,14 +175,17 @@ fn dev_set_meets_the_targets() {
         );
         worst.push((stem.clone(), s));
     }
-    // Regression floors: defects_1 (nodes lost around missing walls) and the RMS of
-    // parallax_2 are still short of the targets (F1 0.995, RMS 0.5).
+    // Regression floors, a little under what the recipe reaches: the targets (node
+    // F1 0.995, RMS 0.5 px, edge precision and recall 0.99) hold on every frame but
+    // large_cells_2 (extra nodes where glued walls thin apart: F1 0.990, edge P 0.983, R
+    // 0.986); edge recall of small_cells_2 is at 0.991, so the edge floors leave room for
+    // skeleton changes.
     for (stem, s) in &worst {
-        assert!(s.f1() >= 0.98, "{stem}: node F1 {:.4}", s.f1());
-        assert!(s.rms() <= 0.65, "{stem}: node RMS {:.3}", s.rms());
-    }
-    let clean = worst.iter().filter(|(stem, _)| stem.starts_with("clean"));
-    for (stem, s) in clean {
-        assert!(s.f1() >= 0.995 && s.rms() <= 0.5, "{stem}: {s:?}");
+        let hard = stem == "large_cells_2";
+        let (f1, edges) = if hard { (0.985, 0.975) } else { (0.995, 0.985) };
+        assert!(s.f1() >= f1, "{stem}: node F1 {:.4}", s.f1());
+        assert!(s.rms() <= 0.48, "{stem}: node RMS {:.3}", s.rms());
+        assert!(s.edge_p() >= edges, "{stem}: edge P {:.4}", s.edge_p());
+        assert!(s.edge_r() >= edges, "{stem}: edge R {:.4}", s.edge_r());
     }
 }
