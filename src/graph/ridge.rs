@@ -285,12 +285,18 @@ pub fn otsu_nonzero(values: &[u8]) -> u8 {
 /// assert_eq!(noise_sigma(flat.as_raw(), 3, 2), 0.0);
 /// ```
 pub fn noise_sigma(src: &[u8], width: usize, height: usize) -> f64 {
-    let mut hist = [0u64; 256];
+    // Two histograms, for even and odd pixels, so that equal differences in a row do not
+    // serialise on one counter.
+    let mut parts = [[0u32; 256]; 2];
     for y in (0..height).step_by(4) {
         let row = &src[y * width..(y + 1) * width];
-        for pair in row.windows(2) {
-            hist[pair[0].abs_diff(pair[1]) as usize] += 1;
+        for (k, pair) in row.windows(2).enumerate() {
+            parts[k & 1][pair[0].abs_diff(pair[1]) as usize] += 1;
         }
+    }
+    let mut hist = [0u64; 256];
+    for (v, count) in hist.iter_mut().enumerate() {
+        *count = parts[0][v] as u64 + parts[1][v] as u64;
     }
     let total: u64 = hist.iter().sum();
     let (mut seen, mut median) = (0u64, 0usize);

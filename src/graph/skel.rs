@@ -46,12 +46,16 @@ pub struct Topology {
     pub walls: Vec<SkelWall>,
     pub points: Vec<[f32; 2]>,
     // Scratch.
+    /// Node id of each pixel marked in `labelled` (other entries are stale).
     label: Vec<u32>,
+    /// Bit sets over the pixel numbers: node pixels, and chain pixels already traced. Bits
+    /// rather than bytes so the per-pixel marks stay in cache.
+    labelled: Vec<u64>,
     node_sum: Vec<[f64; 3]>,
     node_pixels: Vec<u32>,
     node_pixel_start: Vec<u32>,
     stack: Vec<u32>,
-    visited: Vec<bool>,
+    visited: Vec<u64>,
     chain: Vec<u32>,
     edges: Vec<RawEdge>,
     parent: Vec<u32>,
@@ -167,8 +171,8 @@ impl Topology {
 
     /// Traces the skeleton into junction clusters, ends and chains. Pixels are numbered
     /// `y * stride + x` with the packed row's stride (a multiple of 64), so a pixel's bit is
-    /// bit `p % 64` of word `p / 64`. Only skeleton pixels are visited, and only their marks
-    /// are reset afterwards.
+    /// bit `p % 64` of word `p / 64`. Only skeleton pixels are visited; their marks are bit
+    /// sets like the skeleton's, and node ids are read only where a node mark is set.
     fn trace(&mut self, skel: &BitImage) {
         let stride = skel.words_per_row() * 64;
         let n = stride * skel.height() as usize;
@@ -176,8 +180,10 @@ impl Topology {
         if self.label.len() != n {
             self.label.clear();
             self.label.resize(n, NONE);
-            self.visited.clear();
-            self.visited.resize(n, false);
+        }
+        for marks in [&mut self.labelled, &mut self.visited] {
+            marks.clear();
+            marks.resize(skel.words().len(), 0);
         }
         let offs = neighbour_offsets(stride);
         let words = skel.words();
@@ -202,14 +208,14 @@ impl Topology {
             );
             for b in BitIter(word & !two_neighbours(above, row, below, k)) {
                 let p = i * 64 + b as usize;
-                if self.label[p] != NONE {
+                if is_set(&self.labelled, p) {
                     continue;
                 }
                 let c = count(p);
                 let id = self.node_sum.len() as u32;
                 self.node_pixel_start.push(self.node_pixels.len() as u32);
                 let mut sum = [0f64; 3];
-                self.label[p] = id;
+                self.mark_node(p, id);
                 if c >= 3 {
                     self.stack.clear();
                     self.stack.push(p as u32);
@@ -221,8 +227,8 @@ impl Topology {
                         sum[2] += 1.0;
                         for &o in &offs {
                             let r = (q as isize + o) as usize;
-                            if is_set(words, r) && self.label[r] == NONE && count(r) >= 3 {
-                                self.label[r] = id;
+                            if is_set(words, r) && !is_set(&self.labelled, r) && count(r) >= 3 {
+                                self.mark_node(r, id);
                                 self.stack.push(r as u32);
                             }
                         }
@@ -250,7 +256,7 @@ impl Topology {
                     if !is_set(words, q) {
                         continue;
                     }
-                    let lq = self.label[q];
+                    let lq = self.node_of(q);
                     if lq == id {
                         continue;
                     }
@@ -274,7 +280,7 @@ impl Topology {
                         }
                         continue;
                     }
-                    if self.visited[q] {
+                    if is_set(&self.visited, q) {
                         continue;
                     }
                     self.trace_chain(words, &offs, id, p, q);
@@ -286,12 +292,20 @@ impl Topology {
             x: (s[0] / s[2]) as f32,
             y: (s[1] / s[2]) as f32,
         }));
-        // Only skeleton pixels were marked: clear just those for the next frame.
-        for &p in &self.node_pixels {
-            self.label[p as usize] = NONE;
-        }
-        for &p in &self.chain {
-            self.visited[p as usize] = false;
+    }
+
+    fn mark_node(&mut self, p: usize, id: u32) {
+        self.labelled[p / 64] |= 1 << (p % 64);
+        self.label[p] = id;
+    }
+
+    /// The node id of pixel `p`, or `NONE` for a chain pixel.
+    #[inline]
+    fn node_of(&self, p: usize) -> u32 {
+        if is_set(&self.labelled, p) {
+            self.label[p]
+        } else {
+            NONE
         }
     }
 
@@ -299,7 +313,7 @@ impl Topology {
         let start = self.chain.len();
         let (mut prev, mut cur) = (p, q);
         let end = loop {
-            self.visited[cur] = true;
+            self.visited[cur / 64] |= 1 << (cur % 64);
             self.chain.push(cur as u32);
             let steps = self.chain.len() - start;
             let mut next = NONE as usize;
@@ -314,13 +328,13 @@ impl Topology {
                 if r == prev {
                     continue;
                 }
-                let lr = self.label[r];
+                let lr = self.node_of(r);
                 if lr != NONE {
                     if lr != from || steps >= 3 {
                         reached = lr;
                         break;
                     }
-                } else if !self.visited[r] && next == NONE as usize {
+                } else if !is_set(&self.visited, r) && next == NONE as usize {
                     next = r;
                 }
             }
@@ -334,8 +348,7 @@ impl Topology {
             cur = next;
         };
         if end == NONE {
-            // A chain that runs into itself without a node: not a wall. Its pixels stay in
-            // `chain` (unreferenced) so their marks are cleared with the others.
+            // A chain that runs into itself without a node: not a wall.
             return;
         }
         self.edges.push(RawEdge {

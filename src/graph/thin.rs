@@ -4,7 +4,7 @@
 //! rows), so the cost follows the number of runs, not of pixels. Thinning itself is
 //! [`crate::vision::thinning`].
 
-use crate::vision::binary::BitImage;
+use crate::vision::binary::{BitImage, BitIter};
 
 /// Clears the one-pixel frame of a binary image, so that neighbour lookups of foreground
 /// pixels never leave the image.
@@ -96,41 +96,22 @@ impl Components {
         for y in 0..h {
             self.row_start.push(self.runs.len() as u32);
             let mut open: Option<u32> = None;
+            // The pixel left of each word's first bit; left of the image counts as not `value`.
+            let mut carry = 0u64;
             for (i, &stored) in img.row(y).iter().enumerate() {
                 let mut word = if value { stored } else { !stored };
                 if i + 1 == wpr {
                     word &= mask;
                 }
-                let base = i as u32 * 64;
-                // Alternately find the next run start (a set bit) and run end (a clear bit)
-                // from the bit where the last search stopped.
-                let mut from = 0u32;
-                loop {
-                    let rest = if from >= 64 { 0 } else { u64::MAX << from };
-                    match open {
-                        Some(x0) => {
-                            let ends = !word & rest;
-                            if ends == 0 {
-                                break;
-                            }
-                            let e = ends.trailing_zeros();
-                            self.runs.push(Run {
-                                y,
-                                x0,
-                                x1: base + e,
-                            });
-                            open = None;
-                            from = e;
-                        }
-                        None => {
-                            let starts = word & rest;
-                            if starts == 0 {
-                                break;
-                            }
-                            let s = starts.trailing_zeros();
-                            open = Some(base + s);
-                            from = s;
-                        }
+                // Set where a pixel differs from its left neighbour: runs start and end there,
+                // alternately.
+                let transitions = word ^ (word << 1 | carry);
+                carry = word >> 63;
+                for b in BitIter(transitions) {
+                    let x = i as u32 * 64 + b;
+                    match open.take() {
+                        None => open = Some(x),
+                        Some(x0) => self.runs.push(Run { y, x0, x1: x }),
                     }
                 }
             }
