@@ -132,19 +132,35 @@ pub fn raise_weak_regions(
         let gy = ((y as f32 - half + 0.5) / TILE as f32).max(0.0);
         let (ty, fy) = (gy as usize, gy.fract());
         let row = &mut response[y * width..(y + 1) * width];
-        for (x, v) in row.iter_mut().enumerate() {
-            if *v < floor {
-                continue;
+        // Span k of the row lies between tile centres k and k + 1; spans whose four corner
+        // gains are all 1 are skipped.
+        let mut x0 = 0;
+        for k in 0..tw {
+            let x1 = (TILE * k + TILE + TILE / 2).min(width);
+            let corners = [
+                gain_at(k, ty),
+                gain_at(k + 1, ty),
+                gain_at(k, ty + 1),
+                gain_at(k + 1, ty + 1),
+            ];
+            if corners.iter().any(|&g| g > 1.0) {
+                for (x, v) in row.iter_mut().enumerate().take(x1).skip(x0) {
+                    if *v < floor {
+                        continue;
+                    }
+                    let fx = ((x as f32 - half + 0.5) / TILE as f32).max(0.0) - k as f32;
+                    let fx = fx.clamp(0.0, 1.0);
+                    let top = corners[0] + (corners[1] - corners[0]) * fx;
+                    let bottom = corners[2] + (corners[3] - corners[2]) * fx;
+                    let g = top + (bottom - top) * fy;
+                    let raised = (*v as f32 * g).min(255.0) as u8;
+                    changed |= raised != *v;
+                    *v = raised;
+                }
             }
-            let gx = ((x as f32 - half + 0.5) / TILE as f32).max(0.0);
-            let (tx, fx) = (gx as usize, gx.fract());
-            let top = gain_at(tx, ty) + (gain_at(tx + 1, ty) - gain_at(tx, ty)) * fx;
-            let bottom = gain_at(tx, ty + 1) + (gain_at(tx + 1, ty + 1) - gain_at(tx, ty + 1)) * fx;
-            let g = top + (bottom - top) * fy;
-            if g > 1.0 {
-                let raised = (*v as f32 * g).min(255.0) as u8;
-                changed |= raised != *v;
-                *v = raised;
+            x0 = x1;
+            if x0 >= width {
+                break;
             }
         }
     }
