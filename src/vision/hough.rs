@@ -360,7 +360,7 @@ impl Hough {
         }
         if !self.prepare(width, height, p) {
             log::warn!(
-                "hough: a {width}x{height} frame with rho {} is too large; no segments",
+                "hough: a {width}x{height} frame is too large for rho {}; no segments",
                 p.rho
             );
             return;
@@ -646,6 +646,25 @@ mod tests {
         // The default ρ counts in 16 bits.
         hough.segments(&img, &HoughParams::default(), &mut out);
         assert!(hough.wide.is_empty() && !hough.narrow.is_empty());
+    }
+
+    #[test]
+    fn a_frame_too_large_for_the_float_rounding_gives_no_segments_and_no_panic() {
+        // With ρ = 0.1 px, |ρ| in bins would exceed the 2²² the f32 rounding handles.
+        let mut img = BitImage::new(420_000, 2);
+        draw(&mut img, (10, 0), (400_000, 0));
+        let params = HoughParams {
+            rho: 0.1,
+            ..HoughParams::default()
+        };
+        let mut out = Vec::new();
+        Hough::new().segments(&img, &params, &mut out);
+        assert!(out.is_empty());
+        // The same line on a frame of a workable width is found.
+        let mut img = BitImage::new(4000, 2);
+        draw(&mut img, (10, 0), (3990, 0));
+        Hough::new().segments(&img, &params, &mut out);
+        assert!(!out.is_empty());
     }
 
     #[test]
