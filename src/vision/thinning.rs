@@ -15,6 +15,7 @@ use super::binary::{east, west, BitImage};
 pub struct Thinning {
     above: Vec<u64>,
     current: Vec<u64>,
+    below: Vec<u64>,
     /// Per row, bit `min(i, 63)` marks that word `i` lost a pixel in the last pass, the pass
     /// before, and the current pass: a pixel's fate can only change when its neighbourhood
     /// changed since the last pass of the same subiteration.
@@ -91,48 +92,54 @@ pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
 fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> bool {
     let h = img.height() as usize;
     let wpr = img.words_per_row();
-    let mask = img.last_word_mask();
-    s.above.clear();
-    s.above.resize(wpr, 0);
-    s.current.clear();
-    s.current.resize(wpr, 0);
+    // Row copies with a zero word at each end, so the neighbour shifts need no edge cases.
+    for copy in [&mut s.above, &mut s.current, &mut s.below] {
+        copy.clear();
+        copy.resize(wpr + 2, 0);
+    }
     let words = img.words_mut();
     let recent = |r: usize| s.changed_last[r] | s.changed_before[r];
     let mut any = false;
     for y in 0..h {
         let near = (y.saturating_sub(1)..(y + 2).min(h)).fold(0, |m, r| m | recent(r));
-        s.current.copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
+        s.current[1..=wpr].copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
         if near != 0 {
             // Words whose 3×3 block of words holds a recent change.
             let dirty = near | near << 1 | near >> 1;
-            let (head, tail) = words.split_at_mut((y + 1) * wpr);
-            let row = &mut head[y * wpr..];
-            let below: &[u64] = if y + 1 < h { &tail[..wpr] } else { &[] };
+            if y + 1 < h {
+                s.below[1..=wpr].copy_from_slice(&words[(y + 1) * wpr..(y + 2) * wpr]);
+            } else {
+                s.below.fill(0);
+            }
+            let (a, c, b) = (
+                &s.above[..wpr + 2],
+                &s.current[..wpr + 2],
+                &s.below[..wpr + 2],
+            );
+            let row = &mut words[y * wpr..(y + 1) * wpr];
             let mut row_changes = 0u64;
-            for i in 0..wpr {
-                let c = s.current[i];
-                if c == 0 || (dirty >> i.min(63)) & 1 == 0 {
+            for (i, word) in row.iter_mut().enumerate() {
+                let k = i + 1;
+                let centre = c[k];
+                if centre == 0 || (dirty >> i.min(63)) & 1 == 0 {
                     continue;
                 }
-                let (n, ne, nw) = if y > 0 {
-                    (
-                        s.above[i],
-                        east(&s.above, i, false, mask),
-                        west(&s.above, i, false),
-                    )
-                } else {
-                    (0, 0, 0)
-                };
-                let (so, se, sw) = if below.is_empty() {
-                    (0, 0, 0)
-                } else {
-                    (below[i], east(below, i, false, mask), west(below, i, false))
-                };
-                let e = east(&s.current, i, false, mask);
-                let w = west(&s.current, i, false);
-                let deleted = c & deletable([n, ne, e, se, so, sw, w, nw], subiteration);
+                // Bit x of `east(r)` is pixel x + 1 of row r, of `west(r)` pixel x - 1.
+                let east = |r: &[u64]| (r[k] >> 1) | (r[k + 1] << 63);
+                let west = |r: &[u64]| (r[k] << 1) | (r[k - 1] >> 63);
+                let planes = [
+                    a[k],
+                    east(a),
+                    east(c),
+                    east(b),
+                    b[k],
+                    west(b),
+                    west(c),
+                    west(a),
+                ];
+                let deleted = centre & deletable(planes, subiteration);
                 if deleted != 0 {
-                    row[i] &= !deleted;
+                    *word &= !deleted;
                     row_changes |= 1 << i.min(63);
                 }
             }
