@@ -610,12 +610,22 @@ fn work(
     hooks: TestHooks,
 ) -> Outcome {
     let queue_wait_ms = queued.entered.elapsed().as_secs_f64() * 1e3;
+    let Queued {
+        order,
+        entered,
+        frame,
+    } = queued;
+    let (seq, timestamp_us) = (frame.seq, frame.timestamp_us);
     let t = Instant::now();
-    if let Err(e) = decoder.decode(&queued.frame, &mut gray) {
+    let decoded = decoder.decode(&frame, &mut gray);
+    // The camera's bytes (4 MB for a 1920x1080 YUYV frame) are not needed once decoded: freed
+    // before detection, so each worker holds one frame's memory at a time, not two.
+    drop(frame);
+    if let Err(e) = decoded {
         let _ = pool.try_send(gray);
         return Outcome::Gone {
-            order: queued.order,
-            bad: Some((queued.frame.seq, e.to_string())),
+            order,
+            bad: Some((seq, e.to_string())),
         };
     }
     let decode_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -626,14 +636,14 @@ fn work(
     }
     let detect_ms = t.elapsed().as_secs_f64() * 1e3;
     Outcome::Done {
-        order: queued.order,
-        entered: queued.entered,
+        order,
+        entered,
         queue_wait_ms,
         decode_ms,
         detect_ms,
         result: FrameResult {
-            seq: queued.frame.seq,
-            timestamp_us: queued.frame.timestamp_us,
+            seq,
+            timestamp_us,
             detection,
             gray,
             latency_ms: 0.0,

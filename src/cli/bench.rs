@@ -379,12 +379,14 @@ impl PipelineFigures {
     }
 }
 
-/// Resident memory during one replay, kB, sampled every 100 ms.
+/// Resident memory during one replay, kB, sampled every 100 ms. Windows are compared by
+/// their largest sample, which the dips of frames in flight and of the final teardown do not
+/// hide: growth is `end - after_warm_up`.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct RssFigures {
-    /// At a tenth of the run, once buffers, thread stacks and allocator arenas exist.
+    /// The second tenth of the run, once buffers, thread stacks and allocator arenas exist.
     pub after_warm_up: u64,
-    /// The last sample taken while the pipeline ran.
+    /// The last fifth of the run.
     pub end: u64,
     /// The kernel's peak resident set (VmHWM, reset before the run), or the largest sample
     /// when that cannot be reset.
@@ -435,6 +437,18 @@ fn rss_kb() -> u64 {
         .lines()
         .find_map(|l| l.strip_prefix("VmRSS:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// The largest of the samples from fraction `from` to `to` of the run (at least one sample).
+fn window_max(samples: &[u64], from: f64, to: f64) -> u64 {
+    let n = samples.len();
+    let start = ((n as f64 * from) as usize).min(n.saturating_sub(1));
+    let end = ((n as f64 * to).ceil() as usize).clamp(start + 1, n.max(1));
+    samples
+        .get(start..end)
+        .and_then(|w| w.iter().max())
+        .copied()
         .unwrap_or(0)
 }
 
@@ -522,8 +536,8 @@ pub fn replay_recording(
         seconds,
         cpu_seconds: cpu,
         rss: RssFigures {
-            after_warm_up: samples[samples.len() / 10],
-            end: *samples.last().unwrap_or(&0),
+            after_warm_up: window_max(&samples, 0.1, 0.2),
+            end: window_max(&samples, 0.8, 1.0),
             peak: samples
                 .iter()
                 .copied()
