@@ -59,7 +59,7 @@ pub fn raise_weak_regions(
     if tw == 0 || th == 0 {
         return false;
     }
-    // Strength per tile: the value above which TOP_SHARE of its pixels lie, on every second
+    // Strength per tile: the value above which TOP_SHARE of its pixels lie, on every fourth
     // row and column.
     s.strength.clear();
     s.strength.resize(tw * th, 0);
@@ -68,9 +68,9 @@ pub fn raise_weak_regions(
     for ty in 0..th {
         s.hist.fill(0);
         let (y0, y1) = (ty * TILE, ((ty + 1) * TILE).min(height));
-        for y in (y0..y1).step_by(2) {
+        for y in (y0..y1).step_by(4) {
             let row = &response[y * width..(y + 1) * width];
-            for (x, &v) in row.iter().enumerate().step_by(2) {
+            for (x, &v) in row.iter().enumerate().step_by(4) {
                 s.hist[(x / TILE) * 256 + v as usize] += 1;
             }
         }
