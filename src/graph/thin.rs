@@ -50,6 +50,8 @@ struct Extent {
     y0: u32,
     y1: u32,
     touches_frame: bool,
+    /// Decided by [`flip_components`] once the extent is complete.
+    flip: bool,
 }
 
 /// Reusable buffers of [`flip_components`], so the clean-up allocates nothing in steady state.
@@ -156,11 +158,14 @@ impl Components {
                 y0: u32::MAX,
                 y1: 0,
                 touches_frame: false,
+                flip: false,
             },
         );
         for k in 0..n as u32 {
             let r = self.runs[k as usize];
             let root = self.find(k);
+            // Every run now points straight at its root, for the flipping pass.
+            self.parent[k as usize] = root;
             let e = &mut self.extent[root as usize];
             e.area += r.x1 - r.x0;
             e.x0 = e.x0.min(r.x0);
@@ -212,16 +217,19 @@ pub fn flip_components(
     scratch: &mut Components,
 ) {
     scratch.label(img, value);
+    // Decide once per component, at its root run (roots come before their other runs).
     for k in 0..scratch.runs.len() {
-        let root = scratch.find(k as u32);
-        let e = scratch.extent[root as usize];
-        let diagonal = (((e.x1 - e.x0) as f32).powi(2) + ((e.y1 - e.y0) as f32).powi(2)).sqrt();
-        let small = (e.area as usize) < min_area || e.area as f32 <= max_mean_width * diagonal;
-        if e.touches_frame || !small {
-            continue;
+        let root = scratch.parent[k] as usize;
+        if root == k {
+            let e = &mut scratch.extent[k];
+            let diagonal = (((e.x1 - e.x0) as f32).powi(2) + ((e.y1 - e.y0) as f32).powi(2)).sqrt();
+            let small = (e.area as usize) < min_area || e.area as f32 <= max_mean_width * diagonal;
+            e.flip = small && !e.touches_frame;
         }
-        let r = scratch.runs[k];
-        set_span(img.row_mut(r.y), r.x0, r.x1, !value);
+        if scratch.extent[root].flip {
+            let r = scratch.runs[k];
+            set_span(img.row_mut(r.y), r.x0, r.x1, !value);
+        }
     }
 }
 

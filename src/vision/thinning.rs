@@ -118,7 +118,10 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
             );
             let row = &mut words[y * wpr..(y + 1) * wpr];
             let mut row_changes = 0u64;
-            for (i, word) in row.iter_mut().enumerate() {
+            // Indexed rather than iterated: the row is written at `i` while the padded copies
+            // are read at `i + 1` and around, and this form compiles to fewer instructions.
+            #[allow(clippy::needless_range_loop)]
+            for i in 0..wpr {
                 let k = i + 1;
                 let centre = c[k];
                 if centre == 0 || (dirty >> i.min(63)) & 1 == 0 {
@@ -139,7 +142,7 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
                 ];
                 let deleted = centre & deletable(planes, subiteration);
                 if deleted != 0 {
-                    *word &= !deleted;
+                    row[i] &= !deleted;
                     row_changes |= 1 << i.min(63);
                 }
             }
