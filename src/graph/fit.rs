@@ -29,6 +29,9 @@ pub struct FitParams {
     pub half_width: f32,
     /// Profiles whose peak rises less than this above their lowest value are not a ridge.
     pub min_contrast: f32,
+    /// Widest dip, in samples (pixels), between two runs of a profile that still belong to
+    /// one wall: the glue seam between the two foils of a double wall.
+    pub max_seam: usize,
 }
 
 /// Reusable buffers of [`fit_walls`].
@@ -210,7 +213,7 @@ pub fn fit_walls(
                     *v = 255.0 - *v;
                 }
             }
-            if let Some((off, c)) = ridge_centre(profile, p.min_contrast) {
+            if let Some((off, c)) = ridge_centre(profile, p.min_contrast, p.max_seam) {
                 let off = off - reach;
                 scratch.push([px + off * nx, py + off * ny, c]);
                 contrast_sum += c;
@@ -262,13 +265,13 @@ pub fn fit_walls(
 /// ```
 /// use honeycombd::graph::fit::ridge_centre;
 /// // A symmetric ridge on a step: the shoulder on the right does not move the centre.
-/// let (centre, height) = ridge_centre(&[10.0, 10.0, 90.0, 170.0, 90.0, 60.0, 60.0], 12.0).unwrap();
+/// let (centre, height) = ridge_centre(&[10.0, 10.0, 90.0, 170.0, 90.0, 60.0, 60.0], 12.0, 2).unwrap();
 /// assert!((centre - 3.0).abs() < 0.05, "{centre}");
 /// assert_eq!(height, 110.0);
 /// // A peak at the end of the profile is another structure's flank, not a ridge.
-/// assert!(ridge_centre(&[10.0, 20.0, 30.0, 40.0], 12.0).is_none());
+/// assert!(ridge_centre(&[10.0, 20.0, 30.0, 40.0], 12.0, 2).is_none());
 /// ```
-pub fn ridge_centre(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
+pub fn ridge_centre(profile: &[f32], min_contrast: f32, max_seam: usize) -> Option<(f32, f32)> {
     let n = profile.len();
     let (mut peak_i, mut peak) = (0usize, f32::MIN);
     for (i, &v) in profile.iter().enumerate() {
@@ -300,14 +303,13 @@ pub fn ridge_centre(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
     let cut = base + 0.6 * height;
     let (mut i0, mut i1) = (peak_i, peak_i);
     // A glued double wall shows two foils with a dark seam: runs above the cut separated by
-    // a dip of at most two samples (the seam is under 1.5 px wide) belong to one wall.
-    const MAX_DIP: usize = 2;
+    // a dip of at most `max_seam` samples belong to one wall.
     loop {
         while i0 > 0 && profile[i0 - 1] > cut {
             i0 -= 1;
         }
         let mut j = i0;
-        while j > 0 && i0 - j < MAX_DIP && profile[j - 1] <= cut {
+        while j > 0 && i0 - j < max_seam && profile[j - 1] <= cut {
             j -= 1;
         }
         if j > 0 && j < i0 && profile[j - 1] > cut {
@@ -321,7 +323,7 @@ pub fn ridge_centre(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
             i1 += 1;
         }
         let mut j = i1;
-        while j + 1 < n && j - i1 < MAX_DIP && profile[j + 1] <= cut {
+        while j + 1 < n && j - i1 < max_seam && profile[j + 1] <= cut {
             j += 1;
         }
         if j + 1 < n && j > i1 && profile[j + 1] > cut {

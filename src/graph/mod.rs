@@ -214,6 +214,9 @@ impl Detect for GraphDetector {
             trim: thickness + 1.0,
             half_width: 0.9 * thickness + 1.2,
             min_contrast: p.min_contrast as f32,
+            // A seam is narrower than a foil; where cells are large enough to resolve it,
+            // it scales with the walls.
+            max_seam: ((0.8 * thickness) as usize).max(2),
         };
         fit::fit_walls(
             gray,
