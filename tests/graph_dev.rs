@@ -175,14 +175,10 @@ fn dev_set_meets_the_targets() {
         );
         worst.push((stem.clone(), s));
     }
-    // Regression floors, a little under what the recipe reaches: the targets (node
-    // F1 0.995, RMS 0.5 px, edge precision and recall 0.99) hold on every frame but
-    // large_cells_2 (extra nodes where glued walls thin apart: F1 0.990, edge P 0.983, R
-    // 0.986); edge recall of small_cells_2 is at 0.991, so the edge floors leave room for
-    // skeleton changes.
+    // The targets (node F1 0.995, RMS 0.5 px, edge precision and recall 0.99) on
+    // every frame, with the RMS floor a little inside the target.
     for (stem, s) in &worst {
-        let hard = stem == "large_cells_2";
-        let (f1, edges) = if hard { (0.985, 0.975) } else { (0.995, 0.985) };
+        let (f1, edges) = (0.995, 0.99);
         assert!(s.f1() >= f1, "{stem}: node F1 {:.4}", s.f1());
         assert!(s.rms() <= 0.48, "{stem}: node RMS {:.3}", s.rms());
         assert!(s.edge_p() >= edges, "{stem}: edge P {:.4}", s.edge_p());

@@ -4,11 +4,16 @@
 //!
 //! 1. [`ridge`]: automatic polarity, ridge response, threshold (survives uneven light, glare,
 //!    and ignores the wide wall faces and the faint bottom-edge lattice of a tall block);
+//!    [`border`] extends the response into the band along the frame's edges, [`level`]
+//!    raises dim regions toward the frame's typical wall strength before the threshold;
 //! 2. [`thin`]: hole filling, speck removal; then Guo–Hall thinning
 //!    ([`crate::vision::thinning`]), all on bit-packed rows;
 //! 3. [`skel`]: skeleton graph with junction clusters, spur pruning, corner splitting;
 //! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
 //!    least-squares intersection of its walls.
+//!
+//! When the walls found say that the cells are much smaller or larger than the configured
+//! ridge distance suits, the frame is detected once more with a distance that does.
 
 pub mod border;
 pub mod fit;
@@ -109,6 +114,7 @@ pub struct GraphDetector {
     smoothed: Vec<u8>,
     vote_rows: Vec<u8>,
     response: Vec<u8>,
+    lengths: Vec<f64>,
     binary: BitImage,
     components: thin::Components,
     thinning: Thinning,
@@ -130,6 +136,7 @@ impl GraphDetector {
             smoothed: Vec::new(),
             vote_rows: Vec::new(),
             response: Vec::new(),
+            lengths: Vec::new(),
             binary: BitImage::default(),
             components: thin::Components::new(),
             thinning: Thinning::new(),
@@ -144,8 +151,63 @@ impl GraphDetector {
     }
 }
 
+/// The ridge distance that suits the cells of a detection, from the median length of its
+/// walls, or `None` when the configured one does. The ridge test must reach past the
+/// thickest wall (a glued double wall whose two foils show apart) yet stay inside the
+/// smallest cell: cells of about 15 px (walls under 14 px long) want 3 px, cells of 70 px
+/// and more (walls over 40 px) want 6 px; between, the configured distance stands.
+fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) -> Option<u32> {
+    lengths.clear();
+    lengths.extend(
+        det.segments
+            .iter()
+            .map(|s| (s.x2 - s.x1).hypot(s.y2 - s.y1)),
+    );
+    if lengths.len() < 20 {
+        return None;
+    }
+    let mid = lengths.len() / 2;
+    let median = *lengths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    let wanted = if median < 14.0 {
+        configured.min(3)
+    } else if median > 40.0 {
+        configured.max(6)
+    } else {
+        configured
+    };
+    (wanted != configured).then_some(wanted)
+}
+
 impl Detect for GraphDetector {
+    /// Detects with the configured ridge distance and, when the cells found say that another
+    /// one suits them ([`radius_for_cells`]), once more with that one; a camera whose config
+    /// already holds the right distance (as `tune` writes it) pays for one pass only.
     fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection {
+        let started = Instant::now();
+        let configured = self.params.ridge_radius_px;
+        let det = self.detect_with_radius(gray, trace, configured);
+        let mut lengths = std::mem::take(&mut self.lengths);
+        let better = radius_for_cells(&det, configured, &mut lengths);
+        self.lengths = lengths;
+        match better {
+            Some(radius) => {
+                trace.images.clear();
+                trace.timings_ms.clear();
+                trace.time("first_pass", started);
+                self.detect_with_radius(gray, trace, radius)
+            }
+            None => det,
+        }
+    }
+}
+
+impl GraphDetector {
+    fn detect_with_radius(
+        &mut self,
+        gray: &GrayImage,
+        trace: &mut Trace,
+        radius: u32,
+    ) -> Detection {
         let (w, h) = (gray.width() as usize, gray.height() as usize);
         let mut det = Detection {
             width: gray.width(),
@@ -153,7 +215,7 @@ impl Detect for GraphDetector {
             ..Detection::default()
         };
         let p = &self.params;
-        let d = p.ridge_radius_px as usize;
+        let d = radius as usize;
         if w < 2 * d + 3 || h < 2 * d + 3 {
             return det;
         }
@@ -286,5 +348,55 @@ impl Detect for GraphDetector {
             img
         });
         det
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walls_of_length(n: usize, length: f64) -> Detection {
+        Detection {
+            segments: (0..n)
+                .map(|i| Segment {
+                    x1: 0.0,
+                    y1: i as f64,
+                    x2: length,
+                    y2: i as f64,
+                })
+                .collect(),
+            ..Detection::default()
+        }
+    }
+
+    #[test]
+    fn ridge_distance_follows_the_cell_size() {
+        let mut scratch = Vec::new();
+        // Small cells want a shorter reach, large ones a longer; ordinary ones keep the config.
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 9.0), 5, &mut scratch),
+            Some(3)
+        );
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 25.0), 5, &mut scratch),
+            None
+        );
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 60.0), 5, &mut scratch),
+            Some(6)
+        );
+        // A config that already suits the cells is kept, and so is one for too few walls.
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 9.0), 3, &mut scratch),
+            None
+        );
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 60.0), 7, &mut scratch),
+            None
+        );
+        assert_eq!(
+            radius_for_cells(&walls_of_length(5, 60.0), 5, &mut scratch),
+            None
+        );
     }
 }
