@@ -7,7 +7,7 @@
 //!
 //! * a **source** yields [`frame::RawFrame`]s, in the camera's own pixel format, from a live
 //!   V4L2 camera ([`camera`]) or from a recording or image files ([`recording`]);
-//! * a **recipe** ([`recipe::Recipe`]) turns the grey frame into a [`detection::Detection`]:
+//! * a **recipe** ([`recipe::Detect`]) turns the grey frame into a [`detection::Detection`]:
 //!   nodes, walls between them and line segments. `paper` is the published sequence of
 //!   morphology and probabilistic Hough; `graph` ([`graph`]) builds the wall/node graph with
 //!   sub-pixel nodes and is the default;

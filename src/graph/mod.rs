@@ -180,7 +180,7 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
 
 impl Detect for GraphDetector {
     /// Detects with the configured ridge distance and, when the cells found say that another
-    /// one suits them ([`radius_for_cells`]), once more with that one; a camera whose config
+    /// one suits them (see `radius_for_cells`), once more with that one; a camera whose config
     /// already holds the right distance (as `tune` writes it) pays for one pass only.
     fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection {
         let started = Instant::now();

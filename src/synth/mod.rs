@@ -4,13 +4,13 @@
 //! the block and camera, and the truth in the format of the shared evaluation set
 //! ([`crate::truth::Truth`]). A frame is built in stages, each from its own random stream:
 //!
-//! 1. **geometry** ([`lattice`]): glued corrugated ribbons expanded unevenly in any direction
+//! 1. **geometry** (`lattice`): glued corrugated ribbons expanded unevenly in any direction
 //!    (per-row spacing, flat lengths, smooth displacement modes, a fan of the ribbon direction,
 //!    node jitter), optionally one crushed cell and some torn-out walls;
-//! 2. **camera** ([`camera`]): tilt, barrel distortion and the tall block's parallax, which
+//! 2. **camera** (`camera`): tilt, barrel distortion and the tall block's parallax, which
 //!    shows the walls' inner faces and a shrunk, fainter copy of their bottom edges towards
 //!    the frame borders;
-//! 3. **drawing** ([`raster`]): table (or light panel when backlit) with texture and scratches,
+//! 3. **drawing** (`raster`): table (or light panel when backlit) with texture and scratches,
 //!    faces, bottom edges, then the top edges with analytic antialiasing, single or double
 //!    foil thickness;
 //! 4. **light and sensor**: illumination gradient, vignetting, low-frequency unevenness, glare,
