@@ -27,7 +27,9 @@ use std::time::{Duration, Instant};
 pub struct PipelineConfig {
     /// Detection worker threads; 0 means one per core.
     pub workers: usize,
-    /// Frames waiting for a worker before the oldest is dropped.
+    /// Frames waiting for a worker before the oldest is dropped. One by default: the
+    /// controller wants the newest frame, and each waiting 1920×1080 YUYV frame holds 4 MB
+    /// and adds a frame time of latency.
     pub queue: usize,
     /// Seconds between statistics log lines (0 = never).
     pub stats_interval_s: f64,
@@ -37,7 +39,7 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             workers: 0,
-            queue: 2,
+            queue: 1,
             stats_interval_s: 10.0,
         }
     }
