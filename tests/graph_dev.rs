@@ -9,15 +9,8 @@ use honeycombd::recipe::{Detect, Trace};
 use honeycombd::truth::Truth;
 use std::path::{Path, PathBuf};
 
-fn dev_dir() -> Option<PathBuf> {
-    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
-    [
-        here.join("../shared/eval/dev"),
-        PathBuf::from("/work/shared/eval/dev"),
-    ]
-    .into_iter()
-    .find(|p| p.join("README.md").exists())
-}
+mod common;
+use common::dev_dir;
 
 #[derive(Debug, Default, Clone, Copy)]
 struct Score {

@@ -6,17 +6,9 @@ use honeycombd::eval;
 use honeycombd::graph::{GraphDetector, GraphParams};
 use honeycombd::recipe::{Detect, Trace};
 use honeycombd::truth::Truth;
-use std::path::{Path, PathBuf};
 
-fn dev_dir() -> Option<PathBuf> {
-    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
-    [
-        here.join("../shared/eval/dev"),
-        PathBuf::from("/work/shared/eval/dev"),
-    ]
-    .into_iter()
-    .find(|p| p.join("README.md").exists())
-}
+mod common;
+use common::dev_dir;
 
 fn node_f1(params: &GraphParams, img: &image::GrayImage, truth: &Truth) -> f64 {
     let det = GraphDetector::new(params).detect(img, &mut Trace::timings_only());

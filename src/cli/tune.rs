@@ -21,19 +21,11 @@ pub struct Args {
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = crate::config::Config::load_or_default(args.config.as_ref())?;
-    let mut frames = Vec::new();
-    for path in &args.frames {
-        let img = image::open(path)
-            .map_err(|e| crate::input_error(format!("{}: cannot read image: {e}", path.display())))?
-            .into_luma8();
-        if img.width() == 0 || img.height() == 0 {
-            return Err(crate::input_error(format!(
-                "{}: zero-size image",
-                path.display()
-            )));
-        }
-        frames.push(img);
-    }
+    let frames = args
+        .frames
+        .iter()
+        .map(|path| crate::cli::eval::read_gray(path))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let recipe = args.recipe.as_deref().unwrap_or("graph");
     let (text, steps) = match recipe {
         "graph" => {
