@@ -300,20 +300,25 @@ fn custom_recipe_from_config_runs() {
 
 #[test]
 fn a_reader_that_goes_away_ends_the_tool_quietly() {
+    use std::os::fd::{FromRawFd, OwnedFd};
     use std::os::unix::process::ExitStatusExt;
     use std::process::Stdio;
     let dir = tempfile::tempdir().unwrap();
     let image = grid(dir.path(), "grid.png");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+    // Like `honeycombd detect ... | head -c 0`: the pipe's only reader is closed before the
+    // tool starts, so its first write must meet a broken pipe (closing it after spawn raced
+    // a fast child that had already written into the pipe buffer).
+    let mut fds = [0; 2];
+    assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+    let (reader, writer) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_honeycombd"))
         .args(["detect", "--json", "-"])
         .arg(&image)
-        .stdout(Stdio::piped())
+        .stdout(Stdio::from(writer))
         .stderr(Stdio::piped())
-        .spawn()
+        .output()
         .unwrap();
-    // Like `honeycombd detect ... | head -c 0`: the pipe's only reader closes before the write.
-    drop(child.stdout.take());
-    let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{stderr}");
