@@ -434,19 +434,16 @@ impl Replay {
             }
             Item::Image(path) => {
                 let seq = position as u64 + loop_seq;
-                Ok(match image::open(path) {
-                    Ok(img) => {
-                        let gray = img.into_luma8();
-                        Ok(RawFrame {
-                            seq,
-                            timestamp_us: 0,
-                            format: PixelFormat::Grey,
-                            width: gray.width(),
-                            height: gray.height(),
-                            data: gray.into_raw(),
-                        })
-                    }
-                    Err(e) => Err((seq, format!("{}: cannot decode image: {e}", path.display()))),
+                Ok(match crate::vision::gray::read_image(path) {
+                    Ok(gray) => Ok(RawFrame {
+                        seq,
+                        timestamp_us: 0,
+                        format: PixelFormat::Grey,
+                        width: gray.width(),
+                        height: gray.height(),
+                        data: gray.into_raw(),
+                    }),
+                    Err(e) => Err((seq, e)),
                 })
             }
         }

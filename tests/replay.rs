@@ -166,6 +166,13 @@ fn a_missing_frame_file_or_truncated_index_is_a_clear_error() {
     assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
 }
 
+/// `honeycombd replay DIR --loop --realtime --json -`: a camera that never ends.
+fn looping_replay(dir: &Path) -> Command {
+    let mut command = Command::new(BIN);
+    command.args(["replay", dir.to_str().unwrap(), "--loop", "--realtime", "--json", "-"]);
+    command
+}
+
 /// Peak resident memory of a running process in kB.
 fn vm_hwm_kb(pid: u32) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
@@ -181,15 +188,7 @@ fn vm_hwm_kb(pid: u32) -> u64 {
 #[test]
 fn slow_workers_drop_frames_and_memory_stays_bounded() {
     let dir = &bundled_recordings()[0];
-    let child = Command::new(BIN)
-        .args([
-            "replay",
-            dir.to_str().unwrap(),
-            "--loop",
-            "--realtime",
-            "--json",
-            "-",
-        ])
+    let child = looping_replay(dir)
         .env("HONEYCOMBD_TEST_SLOW_WORKER_MS", "200")
         .env("HONEYCOMBD_LOG", "info")
         .stdout(Stdio::piped())
@@ -232,15 +231,7 @@ fn slow_workers_drop_frames_and_memory_stays_bounded() {
 #[test]
 fn sigterm_on_a_looping_replay_exits_0_within_2_s_with_the_last_result_flushed() {
     let dir = &bundled_recordings()[0];
-    let mut child = Command::new(BIN)
-        .args([
-            "replay",
-            dir.to_str().unwrap(),
-            "--loop",
-            "--realtime",
-            "--json",
-            "-",
-        ])
+    let mut child = looping_replay(dir)
         .env("HONEYCOMBD_LOG", "warn")
         .stdout(Stdio::piped())
         .spawn()

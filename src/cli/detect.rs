@@ -5,7 +5,6 @@
 use crate::config::Config;
 use crate::recipe::{self, Trace};
 use anyhow::Context;
-use image::GrayImage;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -50,7 +49,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut results = Vec::new();
     let mut failures = Vec::new();
     for path in &args.images {
-        let gray = match load_gray(path) {
+        let gray = match crate::vision::gray::read_image(path).map_err(crate::input_error) {
             Ok(g) => g,
             Err(e) => {
                 failures.push(e);
@@ -153,36 +152,4 @@ fn write_json(target: Option<&str>, json: &serde_json::Value) -> anyhow::Result<
             .map_err(|e| crate::input_error(format!("{path}: cannot write JSON: {e}")))?,
     }
     Ok(())
-}
-
-/// Reads and decodes an image file to grey; every failure is an input error naming the file.
-pub fn load_gray(path: &Path) -> anyhow::Result<GrayImage> {
-    let fail = |what: String| crate::input_error(format!("{}: {what}", path.display()));
-    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
-    if bytes.is_empty() {
-        return Err(fail("empty file, not an image".into()));
-    }
-    let format =
-        image::guess_format(&bytes).map_err(|_| fail("not a PNG, JPEG or PGM image".into()))?;
-    if !matches!(
-        format,
-        image::ImageFormat::Png | image::ImageFormat::Jpeg | image::ImageFormat::Pnm
-    ) {
-        return Err(fail(format!(
-            "{format:?} images are not supported (PNG, JPEG or PGM)"
-        )));
-    }
-    let img = image::load_from_memory_with_format(&bytes, format).map_err(|e| {
-        fail(format!(
-            "cannot decode {format:?} image (truncated or corrupt?): {e}"
-        ))
-    })?;
-    if img.width() == 0 || img.height() == 0 {
-        return Err(fail(format!(
-            "zero-size image ({}x{})",
-            img.width(),
-            img.height()
-        )));
-    }
-    Ok(crate::vision::gray::to_gray(&img))
 }

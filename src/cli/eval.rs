@@ -76,7 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
             let truth_dir = args.truth_dir.clone();
             let detect = move |stem: &str| {
                 let path = truth_dir.join(format!("{stem}.png"));
-                let gray = read_gray(&path)?;
+                let gray = crate::vision::gray::read_image(&path).map_err(crate::input_error)?;
                 Ok(detector.detect(&gray, &mut Trace::default()))
             };
             (name, Box::new(detect))
@@ -109,20 +109,6 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
         images,
         total,
     })
-}
-
-/// Reads an image file as grey; errors name the file.
-pub fn read_gray(path: &Path) -> anyhow::Result<image::GrayImage> {
-    let gray = image::open(path)
-        .map_err(|e| crate::input_error(format!("{}: cannot read image: {e}", path.display())))?
-        .into_luma8();
-    if gray.width() == 0 || gray.height() == 0 {
-        return Err(crate::input_error(format!(
-            "{}: zero-size image",
-            path.display()
-        )));
-    }
-    Ok(gray)
 }
 
 fn image_report(stem: &str, score: &ImageScore) -> ImageReport {

@@ -46,8 +46,13 @@ pub struct Topology {
     pub walls: Vec<SkelWall>,
     pub points: Vec<[f32; 2]>,
     // Scratch.
-    /// Node id of each pixel marked in `labelled` (other entries are stale).
+    /// Node id of each pixel marked in `labelled`, in pixel order: the id of pixel `p` is at
+    /// its rank among the marked pixels (see `node_of`). Ranked rather than one entry per
+    /// pixel because node pixels are a few thousand of two million: a per-pixel table held
+    /// 8 MB per worker at 1920×1080 for them.
     label: Vec<u32>,
+    /// Marked pixels in the words before each word of `labelled`.
+    rank_base: Vec<u32>,
     /// Bit sets over the pixel numbers: node pixels, and chain pixels already traced. Bits
     /// rather than bytes so the per-pixel marks stay in cache.
     labelled: Vec<u64>,
@@ -175,12 +180,7 @@ impl Topology {
     /// sets like the skeleton's, and node ids are read only where a node mark is set.
     fn trace(&mut self, skel: &BitImage) {
         let stride = skel.words_per_row() * 64;
-        let n = stride * skel.height() as usize;
         self.width = stride;
-        if self.label.len() != n {
-            self.label.clear();
-            self.label.resize(n, NONE);
-        }
         for marks in [&mut self.labelled, &mut self.visited] {
             marks.clear();
             marks.resize(skel.words().len(), 0);
@@ -212,10 +212,9 @@ impl Topology {
                     continue;
                 }
                 let c = count(p);
-                let id = self.node_sum.len() as u32;
                 self.node_pixel_start.push(self.node_pixels.len() as u32);
                 let mut sum = [0f64; 3];
-                self.mark_node(p, id);
+                self.mark_node(p);
                 if c >= 3 {
                     self.stack.clear();
                     self.stack.push(p as u32);
@@ -228,7 +227,7 @@ impl Topology {
                         for &o in &offs {
                             let r = (q as isize + o) as usize;
                             if is_set(words, r) && !is_set(&self.labelled, r) && count(r) >= 3 {
-                                self.mark_node(r, id);
+                                self.mark_node(r);
                                 self.stack.push(r as u32);
                             }
                         }
@@ -242,6 +241,7 @@ impl Topology {
             }
         }
         self.node_pixel_start.push(self.node_pixels.len() as u32);
+        self.index_labels();
         // Chains from every node pixel to the next node.
         let node_count = self.node_sum.len();
         for id in 0..node_count as u32 {
@@ -294,16 +294,44 @@ impl Topology {
         }));
     }
 
-    fn mark_node(&mut self, p: usize, id: u32) {
+    fn mark_node(&mut self, p: usize) {
         self.labelled[p / 64] |= 1 << (p % 64);
-        self.label[p] = id;
+    }
+
+    /// The rank of marked pixel `p` among the marked pixels in pixel order.
+    #[inline]
+    fn rank(&self, p: usize) -> usize {
+        let below = (1u64 << (p % 64)) - 1;
+        self.rank_base[p / 64] as usize + (self.labelled[p / 64] & below).count_ones() as usize
+    }
+
+    /// Fills the ranked node ids once every node pixel is marked.
+    fn index_labels(&mut self) {
+        self.rank_base.clear();
+        let mut total = 0u32;
+        for &word in &self.labelled {
+            self.rank_base.push(total);
+            total += word.count_ones();
+        }
+        self.label.clear();
+        self.label.resize(total as usize, NONE);
+        for id in 0..self.node_pixel_start.len() - 1 {
+            let (s, e) = (
+                self.node_pixel_start[id] as usize,
+                self.node_pixel_start[id + 1] as usize,
+            );
+            for i in s..e {
+                let rank = self.rank(self.node_pixels[i] as usize);
+                self.label[rank] = id as u32;
+            }
+        }
     }
 
     /// The node id of pixel `p`, or `NONE` for a chain pixel.
     #[inline]
     fn node_of(&self, p: usize) -> u32 {
         if is_set(&self.labelled, p) {
-            self.label[p]
+            self.label[self.rank(p)]
         } else {
             NONE
         }

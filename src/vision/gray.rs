@@ -4,6 +4,51 @@
 
 use crate::frame::rgb_to_luma;
 use image::{DynamicImage, GrayImage, RgbImage};
+use std::path::Path;
+
+/// Reads a PNG, JPEG or PGM file and reduces it to grey with [`to_gray`]. The error is one
+/// line that names the file and what is wrong with it (missing, empty, another format,
+/// truncated or corrupt, zero-size), for the tools to report and for a replay of an image
+/// directory to count as a rejected frame.
+///
+/// ```
+/// use honeycombd::vision::gray::read_image;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("empty.png");
+/// std::fs::write(&path, b"").unwrap();
+/// let error = read_image(&path).unwrap_err();
+/// assert!(error.ends_with("empty.png: empty file, not an image"), "{error}");
+/// ```
+pub fn read_image(path: &Path) -> Result<GrayImage, String> {
+    let fail = |what: String| format!("{}: {what}", path.display());
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    if bytes.is_empty() {
+        return Err(fail("empty file, not an image".into()));
+    }
+    let format =
+        image::guess_format(&bytes).map_err(|_| fail("not a PNG, JPEG or PGM image".into()))?;
+    if !matches!(
+        format,
+        image::ImageFormat::Png | image::ImageFormat::Jpeg | image::ImageFormat::Pnm
+    ) {
+        return Err(fail(format!(
+            "{format:?} images are not supported (PNG, JPEG or PGM)"
+        )));
+    }
+    let img = image::load_from_memory_with_format(&bytes, format).map_err(|e| {
+        fail(format!(
+            "cannot decode {format:?} image (truncated or corrupt?): {e}"
+        ))
+    })?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(fail(format!(
+            "zero-size image ({}x{})",
+            img.width(),
+            img.height()
+        )));
+    }
+    Ok(to_gray(&img))
+}
 
 /// The grey image of a decoded image file: grey images as they are (16-bit ones scaled to 8
 /// bits), colour ones through BT.601 luma, alpha ignored.

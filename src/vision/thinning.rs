@@ -22,6 +22,8 @@ pub struct Thinning {
     changed_last: Vec<u64>,
     changed_before: Vec<u64>,
     changed_now: Vec<u64>,
+    /// The pixels the pass deletes from the current row.
+    deleted: Vec<u64>,
 }
 
 impl Thinning {
@@ -88,7 +90,9 @@ pub fn thin_in_place(img: &mut BitImage, scratch: &mut Thinning) {
 
 /// One parallel Guo–Hall subiteration; returns whether any pixel was deleted. Deletions are
 /// decided on the image as it was before the pass, so the originals of the row above and of
-/// the current row are kept aside while rows are rewritten in place.
+/// the current row are kept aside while rows are rewritten in place. Rows with no recent
+/// change in or beside them are skipped whole; the others are evaluated word by word without
+/// branches (see [`row_deletions`]).
 fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> bool {
     let h = img.height() as usize;
     let wpr = img.words_per_row();
@@ -97,6 +101,8 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
         copy.clear();
         copy.resize(wpr + 2, 0);
     }
+    s.deleted.clear();
+    s.deleted.resize(wpr, 0);
     let words = img.words_mut();
     let recent = |r: usize| s.changed_last[r] | s.changed_before[r];
     let mut any = false;
@@ -104,47 +110,21 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
         let near = (y.saturating_sub(1)..(y + 2).min(h)).fold(0, |m, r| m | recent(r));
         s.current[1..=wpr].copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
         if near != 0 {
-            // Words whose 3×3 block of words holds a recent change.
-            let dirty = near | near << 1 | near >> 1;
             if y + 1 < h {
                 s.below[1..=wpr].copy_from_slice(&words[(y + 1) * wpr..(y + 2) * wpr]);
             } else {
                 s.below.fill(0);
             }
-            let (a, c, b) = (
-                &s.above[..wpr + 2],
-                &s.current[..wpr + 2],
-                &s.below[..wpr + 2],
-            );
+            if subiteration == 0 {
+                row_deletions::<0>(&s.above, &s.current, &s.below, &mut s.deleted);
+            } else {
+                row_deletions::<1>(&s.above, &s.current, &s.below, &mut s.deleted);
+            }
             let row = &mut words[y * wpr..(y + 1) * wpr];
             let mut row_changes = 0u64;
-            // Indexed rather than iterated: the row is written at `i` while the padded copies
-            // are read at `i + 1` and around, and this form compiles to fewer instructions.
-            #[allow(clippy::needless_range_loop)]
-            for i in 0..wpr {
-                let k = i + 1;
-                let centre = c[k];
-                if centre == 0 || (dirty >> i.min(63)) & 1 == 0 {
-                    continue;
-                }
-                // Bit x of `east(r)` is pixel x + 1 of row r, of `west(r)` pixel x - 1.
-                let east = |r: &[u64]| (r[k] >> 1) | (r[k + 1] << 63);
-                let west = |r: &[u64]| (r[k] << 1) | (r[k - 1] >> 63);
-                let planes = [
-                    a[k],
-                    east(a),
-                    east(c),
-                    east(b),
-                    b[k],
-                    west(b),
-                    west(c),
-                    west(a),
-                ];
-                let deleted = centre & deletable(planes, subiteration);
-                if deleted != 0 {
-                    row[i] &= !deleted;
-                    row_changes |= 1 << i.min(63);
-                }
+            for (i, (word, &deleted)) in row.iter_mut().zip(&s.deleted).enumerate() {
+                *word &= !deleted;
+                row_changes |= u64::from(deleted != 0) << i.min(63);
             }
             if row_changes != 0 {
                 s.changed_now[y] = row_changes;
@@ -157,11 +137,38 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
     any
 }
 
+/// The pixels of one row that subiteration `SUB` deletes, from padded copies of the rows
+/// above, at and below it (one zero word at each end). Every word is evaluated, with no
+/// branch, so the loop compiles to vector instructions: cheaper than skipping the words that
+/// cannot change, and the same result, since a word whose neighbourhood did not change since
+/// the last pass of the same subiteration keeps every pixel.
+#[inline]
+fn row_deletions<const SUB: u32>(above: &[u64], current: &[u64], below: &[u64], out: &mut [u64]) {
+    let n = out.len();
+    let (a, c, b) = (&above[..n + 2], &current[..n + 2], &below[..n + 2]);
+    for (i, deleted) in out.iter_mut().enumerate() {
+        // Bit x of `east(r)` is pixel x + 1 of row r, of `west(r)` pixel x - 1.
+        let east = |r: &[u64]| (r[i + 1] >> 1) | (r[i + 2] << 63);
+        let west = |r: &[u64]| (r[i + 1] << 1) | (r[i] >> 63);
+        let planes = [
+            a[i + 1],
+            east(a),
+            east(c),
+            east(b),
+            b[i + 1],
+            west(b),
+            west(c),
+            west(a),
+        ];
+        *deleted = c[i + 1] & deletable::<SUB>(planes);
+    }
+}
+
 /// Guo–Hall A1's deletion rule for 64 pixels at once, given the neighbour planes
 /// (p2 = north, clockwise to p9 = north-west):
 /// C(P) = 1, 2 ≤ N(P) ≤ 3, and the subiteration's directional condition is 0.
 #[inline]
-fn deletable([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8], subiteration: u32) -> u64 {
+fn deletable<const SUB: u32>([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8]) -> u64 {
     // C(P): number of 8-connected components of foreground around P.
     let t = [
         !p2 & (p3 | p4),
@@ -176,7 +183,7 @@ fn deletable([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8], subiteration: u32) -> u
     let n_ok = at_least_two(n1)
         & at_least_two(n2)
         & !((n1[0] & n1[1] & n1[2] & n1[3]) & (n2[0] & n2[1] & n2[2] & n2[3]));
-    let directional = if subiteration == 0 {
+    let directional = if SUB == 0 {
         (p6 | p7 | !p9) & p8
     } else {
         (p2 | p3 | !p5) & p4
@@ -513,7 +520,12 @@ mod tests {
                 for (x, y) in before.ones().collect::<Vec<_>>() {
                     let nb = neighbourhood(&before, x, y, w, h);
                     let planes: [u64; 8] = std::array::from_fn(|k| ((nb >> k) & 1) as u64);
-                    if deletable(planes, subiteration) & 1 == 1 {
+                    let deleted = if subiteration == 0 {
+                        deletable::<0>(planes)
+                    } else {
+                        deletable::<1>(planes)
+                    };
+                    if deleted & 1 == 1 {
                         img.set(x, y, false);
                         any = true;
                     }
