@@ -115,11 +115,7 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
             } else {
                 s.below.fill(0);
             }
-            if subiteration == 0 {
-                row_deletions::<0>(&s.above, &s.current, &s.below, &mut s.deleted);
-            } else {
-                row_deletions::<1>(&s.above, &s.current, &s.below, &mut s.deleted);
-            }
+            row_deletions(subiteration, &s.above, &s.current, &s.below, &mut s.deleted);
             let row = &mut words[y * wpr..(y + 1) * wpr];
             let mut row_changes = 0u64;
             for (i, (word, &deleted)) in row.iter_mut().zip(&s.deleted).enumerate() {
@@ -142,8 +138,42 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
 /// branch, so the loop compiles to vector instructions: cheaper than skipping the words that
 /// cannot change, and the same result, since a word whose neighbourhood did not change since
 /// the last pass of the same subiteration keeps every pixel.
-#[inline]
-fn row_deletions<const SUB: u32>(above: &[u64], current: &[u64], below: &[u64], out: &mut [u64]) {
+fn row_deletions(subiteration: u32, above: &[u64], current: &[u64], below: &[u64], out: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the running CPU has AVX2.
+        unsafe { row_deletions_avx2(subiteration, above, current, below, out) };
+        return;
+    }
+    match subiteration {
+        0 => row_deletions_portable::<0>(above, current, below, out),
+        _ => row_deletions_portable::<1>(above, current, below, out),
+    }
+}
+
+/// [`row_deletions`] compiled for four words per instruction.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_deletions_avx2(
+    subiteration: u32,
+    above: &[u64],
+    current: &[u64],
+    below: &[u64],
+    out: &mut [u64],
+) {
+    match subiteration {
+        0 => row_deletions_portable::<0>(above, current, below, out),
+        _ => row_deletions_portable::<1>(above, current, below, out),
+    }
+}
+
+#[inline(always)]
+fn row_deletions_portable<const SUB: u32>(
+    above: &[u64],
+    current: &[u64],
+    below: &[u64],
+    out: &mut [u64],
+) {
     let n = out.len();
     let (a, c, b) = (&above[..n + 2], &current[..n + 2], &below[..n + 2]);
     for (i, deleted) in out.iter_mut().enumerate() {
@@ -167,7 +197,7 @@ fn row_deletions<const SUB: u32>(above: &[u64], current: &[u64], below: &[u64], 
 /// Guo–Hall A1's deletion rule for 64 pixels at once, given the neighbour planes
 /// (p2 = north, clockwise to p9 = north-west):
 /// C(P) = 1, 2 ≤ N(P) ≤ 3, and the subiteration's directional condition is 0.
-#[inline]
+#[inline(always)]
 fn deletable<const SUB: u32>([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8]) -> u64 {
     // C(P): number of 8-connected components of foreground around P.
     let t = [
@@ -191,13 +221,13 @@ fn deletable<const SUB: u32>([p2, p3, p4, p5, p6, p7, p8, p9]: [u64; 8]) -> u64 
     one_component & n_ok & !directional
 }
 
-#[inline]
+#[inline(always)]
 fn exactly_one(t: [u64; 4]) -> u64 {
     let any = t[0] | t[1] | t[2] | t[3];
     any & !at_least_two(t)
 }
 
-#[inline]
+#[inline(always)]
 fn at_least_two(t: [u64; 4]) -> u64 {
     (t[0] & (t[1] | t[2] | t[3])) | (t[1] & (t[2] | t[3])) | (t[2] & t[3])
 }
