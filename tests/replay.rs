@@ -169,7 +169,14 @@ fn a_missing_frame_file_or_truncated_index_is_a_clear_error() {
 /// `honeycombd replay DIR --loop --realtime --json -`: a camera that never ends.
 fn looping_replay(dir: &Path) -> Command {
     let mut command = Command::new(BIN);
-    command.args(["replay", dir.to_str().unwrap(), "--loop", "--realtime", "--json", "-"]);
+    command.args([
+        "replay",
+        dir.to_str().unwrap(),
+        "--loop",
+        "--realtime",
+        "--json",
+        "-",
+    ]);
     command
 }
 

@@ -178,7 +178,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     let mut frames = Vec::new();
     for path in &args.frames {
-        frames.push((path.display().to_string(), crate::vision::gray::read_image(path).map_err(crate::input_error)?));
+        frames.push((
+            path.display().to_string(),
+            crate::vision::gray::read_image(path).map_err(crate::input_error)?,
+        ));
     }
     if frames.is_empty() {
         for preset in SYNTH_PRESETS {

@@ -39,6 +39,8 @@ pub struct FitParams {
 pub struct FitScratch {
     points: Vec<[f32; 3]>,
     profile: Vec<f32>,
+    /// Normal equations per node of [`place_nodes`].
+    normals: Vec<[f64; 5]>,
 }
 
 /// Weighted total-least-squares line through points: centroid and principal direction.
@@ -147,6 +149,7 @@ pub fn fit_walls(
     let FitScratch {
         points: scratch,
         profile,
+        ..
     } = scratch;
     lines.clear();
     // One sample per pixel across the wall: the centroid below integrates the linear
@@ -358,11 +361,19 @@ pub fn ridge_centre(profile: &[f32], min_contrast: f32, max_seam: usize) -> Opti
 /// Places every node at the least-squares intersection of the lines of its accepted walls
 /// (`keep`), pulled weakly toward its skeleton position so a node with one wall, or two
 /// parallel ones, lands on the projection of that position. Returns positions per node.
-pub fn place_nodes(topo: &Topology, lines: &[WallLine], keep: &[bool], out: &mut Vec<[f64; 2]>) {
+pub fn place_nodes(
+    topo: &Topology,
+    lines: &[WallLine],
+    keep: &[bool],
+    out: &mut Vec<[f64; 2]>,
+    scratch: &mut FitScratch,
+) {
     const PRIOR: f64 = 0.01;
     let n = topo.nodes.len();
     // Normal equations per node: [a11 a12 a22 b1 b2].
-    let mut acc = vec![[0f64; 5]; n];
+    let acc = &mut scratch.normals;
+    acc.clear();
+    acc.resize(n, [0f64; 5]);
     for (i, wall) in topo.walls.iter().enumerate() {
         if !keep[i] || !wall.alive {
             continue;

@@ -296,7 +296,13 @@ impl GraphDetector {
                 .zip(&self.topo.walls)
                 .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
         );
-        fit::place_nodes(&self.topo, &self.lines, &self.keep, &mut self.positions);
+        fit::place_nodes(
+            &self.topo,
+            &self.lines,
+            &self.keep,
+            &mut self.positions,
+            &mut self.fit_scratch,
+        );
         trace.time("fit", started);
 
         // Output: nodes with at least one accepted wall, renumbered densely.
@@ -310,6 +316,12 @@ impl GraphDetector {
         }
         self.ids.clear();
         self.ids.resize(self.topo.nodes.len(), u32::MAX);
+        // The result leaves with the frame, so it is allocated once per frame at its size.
+        let walls = self.keep.iter().filter(|&&k| k).count();
+        det.nodes
+            .reserve_exact(self.degree.iter().filter(|&&d| d > 0).count());
+        det.edges.reserve_exact(walls);
+        det.segments.reserve_exact(walls);
         for (i, &deg) in self.degree.iter().enumerate() {
             if deg > 0 {
                 let [x, y] = self.positions[i];

@@ -70,7 +70,24 @@ pub struct Topology {
     used: Vec<bool>,
     path: Vec<[f32; 2]>,
     split: Vec<usize>,
+    /// Node grid of `bridge_gaps` and `merge_close_nodes`: first node of each cell, next
+    /// node of each node.
+    grid_head: Vec<u32>,
+    grid_next: Vec<u32>,
+    merge_sums: Vec<[f32; 3]>,
+    merged_walls: std::collections::HashSet<(u32, u32)>,
+    /// Per node, the walls of a degree-two node (`join_collinear`).
+    pair: Vec<[u32; 2]>,
     width: usize,
+}
+
+/// `v` emptied and refilled with `len` copies of `value`, keeping its allocation: the caller
+/// puts it back when done, so the per-frame scratch is allocated once.
+fn refilled<T: Clone>(v: &mut Vec<T>, len: usize, value: T) -> Vec<T> {
+    let mut out = std::mem::take(v);
+    out.clear();
+    out.resize(len, value);
+    out
 }
 
 /// Neighbour offsets of a pixel number in the order N, NE, E, SE, S, SW, W, NW.
@@ -644,8 +661,8 @@ impl Topology {
             let cell = s.gap_len.max(1.0);
             let gw = (width as f32 / cell) as usize + 1;
             let gh = (height as f32 / cell) as usize + 1;
-            let mut head = vec![NONE; gw * gh];
-            let mut next = vec![NONE; n];
+            let mut head = refilled(&mut self.grid_head, gw * gh, NONE);
+            let mut next = refilled(&mut self.grid_next, n, NONE);
             let cell_of = |x: f32, y: f32| {
                 let cx = ((x / cell) as usize).min(gw - 1);
                 let cy = ((y / cell) as usize).min(gh - 1);
@@ -721,6 +738,7 @@ impl Topology {
                     }
                 }
             }
+            (self.grid_head, self.grid_next) = (head, next);
         }
         self.merge_close_nodes(s, width, height);
         self.join_collinear(s);
@@ -744,8 +762,8 @@ impl Topology {
             let cy = ((p.y.max(0.0) / r) as usize).min(gh - 1);
             (cx, cy)
         };
-        let mut head = vec![NONE; gw * gh];
-        let mut next = vec![NONE; n];
+        let mut head = refilled(&mut self.grid_head, gw * gh, NONE);
+        let mut next = refilled(&mut self.grid_next, n, NONE);
         for (i, slot) in next.iter_mut().enumerate() {
             if self.degree[i] > 0 {
                 let (cx, cy) = cell_of(self.nodes[i]);
@@ -786,11 +804,12 @@ impl Topology {
                 }
             }
         }
+        (self.grid_head, self.grid_next) = (head, next);
         if !merged {
             return;
         }
         // A merged node sits at the mean of its members; the wall fit refines it.
-        let mut sums = vec![[0f32; 3]; n];
+        let mut sums = refilled(&mut self.merge_sums, n, [0f32; 3]);
         for i in 0..n {
             if self.degree[i] > 0 {
                 let root = self.find(i as u32) as usize;
@@ -808,7 +827,9 @@ impl Topology {
                 };
             }
         }
-        let mut seen = std::collections::HashSet::new();
+        self.merge_sums = sums;
+        let mut seen = std::mem::take(&mut self.merged_walls);
+        seen.clear();
         for wi in 0..self.walls.len() {
             if !self.walls[wi].alive {
                 continue;
@@ -821,6 +842,7 @@ impl Topology {
                 w.alive = false;
             }
         }
+        self.merged_walls = seen;
         self.wall_degrees();
     }
 
@@ -845,7 +867,7 @@ impl Topology {
         }
         self.wall_degrees();
         // Per node, the (at most two) walls of degree-two nodes.
-        let mut pair = vec![[NONE; 2]; n];
+        let mut pair = refilled(&mut self.pair, n, [NONE; 2]);
         for (i, w) in self.walls.iter().enumerate() {
             if !w.alive {
                 continue;
@@ -925,6 +947,7 @@ impl Topology {
             }
             pair[v as usize] = [NONE; 2];
         }
+        self.pair = pair;
         self.wall_degrees();
     }
 }

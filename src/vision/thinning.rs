@@ -138,7 +138,13 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
 /// branch, so the loop compiles to vector instructions: cheaper than skipping the words that
 /// cannot change, and the same result, since a word whose neighbourhood did not change since
 /// the last pass of the same subiteration keeps every pixel.
-fn row_deletions(subiteration: u32, above: &[u64], current: &[u64], below: &[u64], out: &mut [u64]) {
+fn row_deletions(
+    subiteration: u32,
+    above: &[u64],
+    current: &[u64],
+    below: &[u64],
+    out: &mut [u64],
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the running CPU has AVX2.
