@@ -155,7 +155,8 @@ impl GraphDetector {
 /// walls, or `None` when the configured one does. The ridge test must reach past the
 /// thickest wall (a glued double wall whose two foils show apart) yet stay inside the
 /// smallest cell: cells of about 15 px (walls under 14 px long) want 3 px, cells of 70 px
-/// and more (walls over 40 px) want 6 px; between, the configured distance stands.
+/// and more (walls over 40 px) want 6 px and, from walls of ~72 px on, a pixel more per
+/// 11 px of wall; between, the configured distance stands.
 fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) -> Option<u32> {
     lengths.clear();
     lengths.extend(
@@ -171,7 +172,9 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
     let wanted = if median < 14.0 {
         configured.min(3)
     } else if median > 40.0 {
-        configured.max(6)
+        // The thickest walls grow with the cells: 6 px holds the glued walls of cells up to
+        // ~120 px (walls of ~70 px), and the reach grows by one per 11 px of wall beyond.
+        configured.max(((median / 11.0).round() as u32).clamp(6, 20))
     } else {
         configured
     };
@@ -396,6 +399,10 @@ mod tests {
         assert_eq!(
             radius_for_cells(&walls_of_length(30, 60.0), 5, &mut scratch),
             Some(6)
+        );
+        assert_eq!(
+            radius_for_cells(&walls_of_length(30, 88.0), 5, &mut scratch),
+            Some(8)
         );
         // A config that already suits the cells is kept, and so is one for too few walls.
         assert_eq!(
