@@ -4,7 +4,8 @@
 # FRAMES frames have gone in; then SIGTERM, as systemd stops it. Resident memory is read from
 # /proc every SAMPLE seconds from outside the process, so what is measured is the daemon as it
 # runs, not a harness around it. Prints the pipeline's statistics lines, the RSS series and
-# a verdict line; exits 1 when RSS grew by more than 1 MB after warm-up or peaked over 64 MB.
+# a verdict line; exits 1 when the RSS level grew by more than 1 MB from the first to the last
+# third of the run, or peaked over 64 MB.
 #
 #   benches/long_replay.sh [FRAMES] [SAMPLE]      (defaults: 100000 frames, 30 s)
 #
@@ -54,10 +55,14 @@ cat "$work/rss"
 sed -n 's/^<6>pipeline: fps in [0-9.]* out \([0-9.]*\),.* p99 \([0-9.]*\) ms$/\1 \2/p' "$work/log" |
     awk '{ n++; if (n == 1 || $1 < low) low = $1; if ($2 > worst) worst = $2 }
         END { printf "%d intervals: lowest frames/s out %.1f, worst capture-to-sink p99 %.1f ms\n", n, low, worst }'
-# Warm-up: the first two samples (buffers and pools reach their steady size).
+# RSS steps by a whole frame buffer as buffers come and go, so the run's level is the highest
+# sample of a stretch: the first third after warm-up (the first two samples, while buffers
+# and pools reach their steady size) against the last third.
 awk 'NR > 1 && $2 > 0 { n++; rss[n] = $2; peak = $3 } END {
-    warm = rss[3]; last = rss[n]
-    printf "RSS after warm-up %.1f MB, at the end %.1f MB (growth %+.1f MB), peak (VmHWM) %.1f MB\n",
-        warm / 1024, last / 1024, (last - warm) / 1024, peak / 1024
-    exit !(last - warm <= 1024 && peak <= 64 * 1024)
+    third = int((n - 2) / 3); early = 0; late = 0
+    for (i = 3; i < 3 + third; i++) if (rss[i] > early) early = rss[i]
+    for (i = n - third + 1; i <= n; i++) if (rss[i] > late) late = rss[i]
+    printf "RSS level (highest sample) in the first third %.1f MB, in the last third %.1f MB (growth %+.1f MB), peak (VmHWM) %.1f MB\n",
+        early / 1024, late / 1024, (late - early) / 1024, peak / 1024
+    exit !(late - early <= 1024 && peak <= 64 * 1024)
 }' "$work/rss"

@@ -67,6 +67,8 @@ pub struct Topology {
     degree: Vec<u32>,
     adj_start: Vec<u32>,
     adj: Vec<u32>,
+    /// Next free slot of each node's run in `adj` while it is filled.
+    adj_fill: Vec<u32>,
     used: Vec<bool>,
     path: Vec<[f32; 2]>,
     split: Vec<usize>,
@@ -511,11 +513,12 @@ impl Topology {
         }
         self.adj.clear();
         self.adj.resize(self.adj_start[n] as usize, 0);
-        let mut fill: Vec<u32> = self.adj_start[..n].to_vec();
+        self.adj_fill.clear();
+        self.adj_fill.extend_from_slice(&self.adj_start[..n]);
         for (i, e) in self.edges.iter().enumerate().filter(|(_, e)| e.alive) {
             for v in [e.a, e.b] {
-                self.adj[fill[v as usize] as usize] = i as u32;
-                fill[v as usize] += 1;
+                self.adj[self.adj_fill[v as usize] as usize] = i as u32;
+                self.adj_fill[v as usize] += 1;
             }
         }
         self.used.clear();
