@@ -154,7 +154,7 @@ impl GraphDetector {
 /// The ridge distance that suits the cells of a detection, from the median length of its
 /// walls, or `None` when the configured one does. The ridge test must reach past the
 /// thickest wall (a glued double wall whose two foils show apart) yet stay inside the
-/// smallest cell: cells of about 15 px (walls under 14 px long) want 3 px, cells of 70 px
+/// smallest cell: cells of about 15 px (walls under 14 px long) want 4 px, cells of 70 px
 /// and more (walls over 40 px) want 6 px and, from walls of ~72 px on, a pixel more per
 /// 11 px of wall; between, the configured distance stands.
 fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) -> Option<u32> {
@@ -170,7 +170,9 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
     let mid = lengths.len() / 2;
     let median = *lengths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
     let wanted = if median < 14.0 {
-        configured.min(3)
+        // 4 rather than 3: a 2 px wall blurred by the optics spreads over ~5 px, and 3 px
+        // does not reach past it (dev small_cells under a 1.5 px blur: F1 0.67 at 3, 0.996 at 4).
+        configured.min(4)
     } else if median > 40.0 {
         // The thickest walls grow with the cells: 6 px holds the glued walls of cells up to
         // ~120 px (walls of ~70 px), and the reach grows by one per 11 px of wall beyond.
@@ -390,7 +392,7 @@ mod tests {
         // Small cells want a shorter reach, large ones a longer; ordinary ones keep the config.
         assert_eq!(
             radius_for_cells(&walls_of_length(30, 9.0), 5, &mut scratch),
-            Some(3)
+            Some(4)
         );
         assert_eq!(
             radius_for_cells(&walls_of_length(30, 25.0), 5, &mut scratch),
