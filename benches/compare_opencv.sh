@@ -18,12 +18,7 @@ cd "$(dirname "$0")/.."
 truth_dir=${1:-../shared/eval/dev}
 runs=${2:-10}
 work=target/opencv-compare
-venv=target/opencv-venv
-
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import cv2, numpy' 2>/dev/null; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet opencv-python-headless numpy
-fi
+python=$(benches/opencv_venv.sh)
 cargo build --release --quiet
 bin=target/release/honeycombd
 
@@ -35,7 +30,7 @@ for truth in "$truth_dir"/*.truth.json; do
     frames+=("${truth%.truth.json}.png")
 done
 
-"$venv/bin/python" benches/opencv_reference.py --runs "$runs" --out "$work/opencv" \
+"$python" benches/opencv_reference.py --runs "$runs" --out "$work/opencv" \
     --stages "$work/opencv_stages" "${frames[@]}" >"$work/opencv_timing.jsonl"
 "$bin" detect --recipe paper --stages "$work/honeycombd_stages" --json "$work/honeycombd.json" \
     "${frames[@]}"
@@ -43,7 +38,7 @@ done
 "$bin" eval --truth-dir "$truth_dir" --detections "$work/opencv" --json >"$work/opencv_eval.json"
 "$bin" eval --truth-dir "$truth_dir" --recipe paper --json >"$work/honeycombd_eval.json"
 
-"$venv/bin/python" - "$work" <<'EOF'
+"$python" - "$work" <<'EOF'
 import glob, json, os, sys, statistics
 import cv2
 

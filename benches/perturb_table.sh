@@ -9,20 +9,16 @@
 #   benches/perturb_table.sh [TRUTH_DIR]      (default ../shared/eval/dev)
 #
 # The virtual environment with opencv-python-headless and numpy is shared with
-# benches/compare_opencv.sh (target/opencv-venv).
+# benches/compare_opencv.sh (benches/opencv_venv.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 src=${1:-../shared/eval/dev}
 work=target/perturb
-venv=target/opencv-venv
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import cv2, numpy' 2>/dev/null; then
-    python3 -m venv "$venv"
-    "$venv/bin/pip" install --quiet opencv-python-headless numpy
-fi
+python=$(benches/opencv_venv.sh)
 cargo build --release --quiet
 bin=target/release/honeycombd
 rm -rf "$work"
-"$venv/bin/python" benches/perturb.py "$src" "$work"
+"$python" benches/perturb.py "$src" "$work"
 
 echo "| perturbation | node F1 | node RMS px | edge P | edge R | wall coverage | false-line rate | frames meeting all targets | worst frame |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
