@@ -72,10 +72,8 @@ pub struct Topology {
     used: Vec<bool>,
     path: Vec<[f32; 2]>,
     split: Vec<usize>,
-    /// Node grid of `bridge_gaps` and `merge_close_nodes`: first node of each cell, next
-    /// node of each node.
-    grid_head: Vec<u32>,
-    grid_next: Vec<u32>,
+    /// Node grid of `bridge_gaps` and `merge_close_nodes`.
+    grid: NodeGrid,
     merge_sums: Vec<[f32; 3]>,
     merged_walls: std::collections::HashSet<(u32, u32)>,
     /// Per node, the walls of a degree-two node (`join_collinear`).
@@ -90,6 +88,64 @@ fn refilled<T: Clone>(v: &mut Vec<T>, len: usize, value: T) -> Vec<T> {
     out.clear();
     out.resize(len, value);
     out
+}
+
+/// The nodes of nonzero degree sorted into square cells, for finding the nodes near a point:
+/// `head` holds the first node of each cell, `next` the next node in the same cell.
+#[derive(Debug, Default)]
+struct NodeGrid {
+    head: Vec<u32>,
+    next: Vec<u32>,
+    cell: f32,
+    columns: usize,
+    rows: usize,
+}
+
+impl NodeGrid {
+    /// Sorts the nodes with a wall into cells of `cell` pixels over a `width`×`height` frame.
+    fn fill(&mut self, nodes: &[SkelNode], degree: &[u32], cell: f32, width: usize, height: usize) {
+        self.cell = cell;
+        self.columns = (width as f32 / cell) as usize + 1;
+        self.rows = (height as f32 / cell) as usize + 1;
+        self.head.clear();
+        self.head.resize(self.columns * self.rows, NONE);
+        self.next.clear();
+        self.next.resize(nodes.len(), NONE);
+        for (i, node) in nodes.iter().enumerate() {
+            if degree[i] > 0 {
+                let c = self.cell_index(*node);
+                self.next[i] = self.head[c];
+                self.head[c] = i as u32;
+            }
+        }
+    }
+
+    fn cell_of(&self, p: SkelNode) -> (usize, usize) {
+        // Float-to-integer casts saturate, so a position left of or above the frame is cell 0.
+        let cx = ((p.x / self.cell) as usize).min(self.columns - 1);
+        let cy = ((p.y / self.cell) as usize).min(self.rows - 1);
+        (cx, cy)
+    }
+
+    fn cell_index(&self, p: SkelNode) -> usize {
+        let (cx, cy) = self.cell_of(p);
+        cy * self.columns + cx
+    }
+
+    /// Calls `visit` with every node in the cell of `p` and the eight cells around it: all
+    /// nodes within one cell size of `p`, and some farther ones.
+    fn for_each_near(&self, p: SkelNode, mut visit: impl FnMut(u32)) {
+        let (cx, cy) = self.cell_of(p);
+        for gy in cy.saturating_sub(1)..(cy + 2).min(self.rows) {
+            for gx in cx.saturating_sub(1)..(cx + 2).min(self.columns) {
+                let mut m = self.head[gy * self.columns + gx];
+                while m != NONE {
+                    visit(m);
+                    m = self.next[m as usize];
+                }
+            }
+        }
+    }
 }
 
 /// Neighbour offsets of a pixel number in the order N, NE, E, SE, S, SW, W, NW.
@@ -657,28 +713,11 @@ impl Topology {
     /// that the binarisation broke near a junction or in glare), then joins the two walls of
     /// every node of degree two that are nearly collinear into one wall.
     fn bridge_gaps(&mut self, s: &Simplify, width: usize, height: usize) {
-        let n = self.nodes.len();
         self.wall_degrees();
         if s.gap_len > 0.0 {
             // Grid of nodes with cells of the gap length.
-            let cell = s.gap_len.max(1.0);
-            let gw = (width as f32 / cell) as usize + 1;
-            let gh = (height as f32 / cell) as usize + 1;
-            let mut head = refilled(&mut self.grid_head, gw * gh, NONE);
-            let mut next = refilled(&mut self.grid_next, n, NONE);
-            let cell_of = |x: f32, y: f32| {
-                let cx = ((x / cell) as usize).min(gw - 1);
-                let cy = ((y / cell) as usize).min(gh - 1);
-                (cx, cy)
-            };
-            for (i, slot) in next.iter_mut().enumerate() {
-                if self.degree[i] == 0 {
-                    continue;
-                }
-                let (cx, cy) = cell_of(self.nodes[i].x, self.nodes[i].y);
-                *slot = head[cy * gw + cx];
-                head[cy * gw + cx] = i as u32;
-            }
+            let mut grid = std::mem::take(&mut self.grid);
+            grid.fill(&self.nodes, &self.degree, s.gap_len.max(1.0), width, height);
             let cos_max = 40f32.to_radians().cos();
             for wi in 0..self.walls.len() {
                 for end_is_a in [true, false] {
@@ -697,38 +736,30 @@ impl Topology {
                         continue;
                     }
                     let (ux, uy) = (ux / ul, uy / ul);
-                    let (cx, cy) = cell_of(pe.x, pe.y);
                     let mut best = (f32::MAX, NONE);
-                    for gy in cy.saturating_sub(1)..(cy + 2).min(gh) {
-                        for gx in cx.saturating_sub(1)..(cx + 2).min(gw) {
-                            let mut m = head[gy * gw + gx];
-                            while m != NONE {
-                                let cand = m;
-                                m = next[m as usize];
-                                if cand == e || cand == other || self.degree[cand as usize] == 0 {
-                                    continue;
-                                }
-                                let pm = self.nodes[cand as usize];
-                                let (dx, dy) = (pm.x - pe.x, pm.y - pe.y);
-                                let dist = (dx * dx + dy * dy).sqrt();
-                                if dist > s.gap_len {
-                                    continue;
-                                }
-                                let cos = if dist < 1.5 {
-                                    1.0
-                                } else {
-                                    (dx * ux + dy * uy) / dist
-                                };
-                                if cos < cos_max {
-                                    continue;
-                                }
-                                let cost = dist * (2.0 - cos);
-                                if cost < best.0 {
-                                    best = (cost, cand);
-                                }
-                            }
+                    grid.for_each_near(pe, |cand| {
+                        if cand == e || cand == other || self.degree[cand as usize] == 0 {
+                            return;
                         }
-                    }
+                        let pm = self.nodes[cand as usize];
+                        let (dx, dy) = (pm.x - pe.x, pm.y - pe.y);
+                        let dist = (dx * dx + dy * dy).sqrt();
+                        if dist > s.gap_len {
+                            return;
+                        }
+                        let cos = if dist < 1.5 {
+                            1.0
+                        } else {
+                            (dx * ux + dy * uy) / dist
+                        };
+                        if cos < cos_max {
+                            return;
+                        }
+                        let cost = dist * (2.0 - cos);
+                        if cost < best.0 {
+                            best = (cost, cand);
+                        }
+                    });
                     if best.1 != NONE {
                         let m = best.1;
                         if end_is_a {
@@ -741,7 +772,7 @@ impl Topology {
                     }
                 }
             }
-            (self.grid_head, self.grid_next) = (head, next);
+            self.grid = grid;
         }
         self.merge_close_nodes(s, width, height);
         self.join_collinear(s);
@@ -758,22 +789,8 @@ impl Topology {
         }
         self.wall_degrees();
         let n = self.nodes.len();
-        let gw = (width as f32 / r) as usize + 1;
-        let gh = (height as f32 / r) as usize + 1;
-        let cell_of = |p: SkelNode| {
-            let cx = ((p.x.max(0.0) / r) as usize).min(gw - 1);
-            let cy = ((p.y.max(0.0) / r) as usize).min(gh - 1);
-            (cx, cy)
-        };
-        let mut head = refilled(&mut self.grid_head, gw * gh, NONE);
-        let mut next = refilled(&mut self.grid_next, n, NONE);
-        for (i, slot) in next.iter_mut().enumerate() {
-            if self.degree[i] > 0 {
-                let (cx, cy) = cell_of(self.nodes[i]);
-                *slot = head[cy * gw + cx];
-                head[cy * gw + cx] = i as u32;
-            }
-        }
+        let mut grid = std::mem::take(&mut self.grid);
+        grid.fill(&self.nodes, &self.degree, r, width, height);
         self.parent.clear();
         self.parent.extend(0..n as u32);
         let mut merged = false;
@@ -782,32 +799,24 @@ impl Topology {
                 continue;
             }
             let pi = self.nodes[i];
-            let (cx, cy) = cell_of(pi);
-            for gy in cy.saturating_sub(1)..(cy + 2).min(gh) {
-                for gx in cx.saturating_sub(1)..(cx + 2).min(gw) {
-                    let mut m = head[gy * gw + gx];
-                    while m != NONE {
-                        let cand = m as usize;
-                        m = next[cand];
-                        // Only free ends: junctions and corners this close are left to the
-                        // chain-based merge of `simplify`, as small cells have real walls
-                        // barely longer.
-                        if cand <= i || (self.degree[i] != 1 && self.degree[cand] != 1) {
-                            continue;
-                        }
-                        let pm = self.nodes[cand];
-                        if (pm.x - pi.x).powi(2) + (pm.y - pi.y).powi(2) < r * r {
-                            let (ra, rb) = (self.find(i as u32), self.find(cand as u32));
-                            if ra != rb {
-                                self.parent[rb as usize] = ra;
-                                merged = true;
-                            }
-                        }
+            grid.for_each_near(pi, |cand| {
+                let cand = cand as usize;
+                // Only free ends: junctions and corners this close are left to the chain-based
+                // merge of `simplify`, as small cells have real walls barely longer.
+                if cand <= i || (self.degree[i] != 1 && self.degree[cand] != 1) {
+                    return;
+                }
+                let pm = self.nodes[cand];
+                if (pm.x - pi.x).powi(2) + (pm.y - pi.y).powi(2) < r * r {
+                    let (ra, rb) = (self.find(i as u32), self.find(cand as u32));
+                    if ra != rb {
+                        self.parent[rb as usize] = ra;
+                        merged = true;
                     }
                 }
-            }
+            });
         }
-        (self.grid_head, self.grid_next) = (head, next);
+        self.grid = grid;
         if !merged {
             return;
         }
