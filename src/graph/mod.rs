@@ -191,10 +191,7 @@ impl Detect for GraphDetector {
         let started = Instant::now();
         let configured = self.params.ridge_radius_px;
         let det = self.detect_with_radius(gray, trace, configured);
-        let mut lengths = std::mem::take(&mut self.lengths);
-        let better = radius_for_cells(&det, configured, &mut lengths);
-        self.lengths = lengths;
-        match better {
+        match radius_for_cells(&det, configured, &mut self.lengths) {
             Some(radius) => {
                 trace.images.clear();
                 trace.timings_ms.clear();
@@ -240,10 +237,7 @@ impl GraphDetector {
         let floor = p.min_contrast.max(p.noise_factor * noise).min(255.0) as u8;
         level::raise_weak_regions(&mut self.response, w, h, floor, &mut self.level_scratch);
         let otsu = ridge::otsu_nonzero(&self.response) as f64;
-        let level = (otsu * p.threshold_scale)
-            .max(p.min_contrast)
-            .max(p.noise_factor * noise)
-            .min(255.0) as u8;
+        let level = ((otsu * p.threshold_scale).min(255.0) as u8).max(floor);
         ridge::threshold_bits(&self.response, w, h, level, &mut self.binary);
         thin::clear_frame(&mut self.binary);
         trace.time("binarise", started);
@@ -389,35 +383,25 @@ mod tests {
     #[test]
     fn ridge_distance_follows_the_cell_size() {
         let mut scratch = Vec::new();
-        // Small cells want a shorter reach, large ones a longer; ordinary ones keep the config.
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 9.0), 5, &mut scratch),
-            Some(4)
-        );
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 25.0), 5, &mut scratch),
-            None
-        );
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 60.0), 5, &mut scratch),
-            Some(6)
-        );
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 88.0), 5, &mut scratch),
-            Some(8)
-        );
-        // A config that already suits the cells is kept, and so is one for too few walls.
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 9.0), 3, &mut scratch),
-            None
-        );
-        assert_eq!(
-            radius_for_cells(&walls_of_length(30, 60.0), 7, &mut scratch),
-            None
-        );
-        assert_eq!(
-            radius_for_cells(&walls_of_length(5, 60.0), 5, &mut scratch),
-            None
-        );
+        // (walls, their length, configured distance, wanted distance)
+        let cases = [
+            // Small cells want a shorter reach, large ones a longer; ordinary ones keep the
+            // config.
+            (30, 9.0, 5, Some(4)),
+            (30, 25.0, 5, None),
+            (30, 60.0, 5, Some(6)),
+            (30, 88.0, 5, Some(8)),
+            // A config that already suits the cells is kept, and so is one for too few walls.
+            (30, 9.0, 3, None),
+            (30, 60.0, 7, None),
+            (5, 60.0, 5, None),
+        ];
+        for (n, length, configured, wanted) in cases {
+            assert_eq!(
+                radius_for_cells(&walls_of_length(n, length), configured, &mut scratch),
+                wanted,
+                "{n} walls of {length} px, configured {configured}"
+            );
+        }
     }
 }
