@@ -156,13 +156,18 @@ pub fn time_recipe(
     (detection, stages)
 }
 
-/// Peak resident set size of this process, kB (`VmHWM` in /proc/self/status).
-pub fn peak_rss_kb() -> Option<u64> {
+/// A kB figure of /proc/self/status, such as `VmRSS:` or `VmHWM:`.
+fn status_kb(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .find_map(|l| l.strip_prefix(field))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// Peak resident set size of this process, kB (`VmHWM`).
+pub fn peak_rss_kb() -> Option<u64> {
+    status_kb("VmHWM:")
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -178,10 +183,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     let mut frames = Vec::new();
     for path in &args.frames {
-        frames.push((
-            path.display().to_string(),
-            crate::vision::gray::read_image(path).map_err(crate::input_error)?,
-        ));
+        frames.push((path.display().to_string(), super::read_image(path)?));
     }
     if frames.is_empty() {
         for preset in SYNTH_PRESETS {
@@ -228,14 +230,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             for &format in &args.pipeline_formats {
                 let dir = scratch.join(format!("{}-{}", recordings.len(), format.name()));
                 let bytes = write_recording(&dir, gray, format)?;
-                recordings.push((
-                    frame.clone(),
-                    gray.width(),
-                    gray.height(),
+                recordings.push(Recorded {
+                    frame: frame.clone(),
+                    width: gray.width(),
+                    height: gray.height(),
                     format,
                     dir,
                     bytes,
-                ));
+                });
             }
         }
         drop(frames);
@@ -246,14 +248,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .map(|&w| (Some(w), args.pipeline_frames))
             .chain((args.overhead_frames > 0).then_some((None, args.overhead_frames)));
         let runs: Vec<(Option<usize>, u64)> = runs.collect();
-        for (frame, width, height, format, dir, bytes) in &recordings {
+        for rec in &recordings {
             for &(workers, count) in &runs {
-                let run = replay_recording(&config, dir, workers, count, fps)?;
+                let run = replay_recording(&config, &rec.dir, workers, count, fps)?;
                 let line = PipelineFigures {
-                    frame: frame.clone(),
-                    width: *width,
-                    height: *height,
-                    format: format.name(),
+                    frame: rec.frame.clone(),
+                    width: rec.width,
+                    height: rec.height,
+                    format: rec.format.name(),
                     recipe: match workers {
                         Some(_) => config.recipe.name.clone(),
                         None => "none".into(),
@@ -268,7 +270,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                     capture_to_sink_p50_ms: run.stats.capture_to_sink_ms.p50,
                     capture_to_sink_p99_ms: run.stats.capture_to_sink_ms.p99,
                     decode_p50_ms: run.stats.decode_ms.p50,
-                    frame_bytes: *bytes,
+                    frame_bytes: rec.bytes,
                     cpu_ms_per_result: run.cpu_seconds * 1e3 / run.stats.frames_out.max(1) as f64,
                     rss_kb: run.rss,
                 };
@@ -412,6 +414,17 @@ fn tempfile_dir() -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
+/// A frame of the bench stored as a one-frame recording in one camera format.
+struct Recorded {
+    frame: String,
+    width: u32,
+    height: u32,
+    format: PixelFormat,
+    dir: PathBuf,
+    /// Bytes of the stored frame.
+    bytes: u64,
+}
+
 /// A one-frame recording of `gray` encoded as a camera sending `format` would; returns the
 /// frame's size in bytes.
 fn write_recording(
@@ -435,12 +448,7 @@ fn write_recording(
 
 /// Resident set size of this process now, kB (`VmRSS`).
 fn rss_kb() -> u64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0)
+    status_kb("VmRSS:").unwrap_or(0)
 }
 
 /// The largest of the samples from fraction `from` to `to` of the run (at least one sample).

@@ -49,7 +49,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut results = Vec::new();
     let mut failures = Vec::new();
     for path in &args.images {
-        let gray = match crate::vision::gray::read_image(path).map_err(crate::input_error) {
+        let gray = match super::read_image(path) {
             Ok(g) => g,
             Err(e) => {
                 failures.push(e);

@@ -76,7 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
             let truth_dir = args.truth_dir.clone();
             let detect = move |stem: &str| {
                 let path = truth_dir.join(format!("{stem}.png"));
-                let gray = crate::vision::gray::read_image(&path).map_err(crate::input_error)?;
+                let gray = super::read_image(&path)?;
                 Ok(detector.detect(&gray, &mut Trace::default()))
             };
             (name, Box::new(detect))

@@ -14,3 +14,9 @@ pub mod replay;
 pub mod run;
 pub mod synth;
 pub mod tune;
+
+/// An image file given on the command line, as grey: a bad file is an input error (exit 2)
+/// naming it.
+pub fn read_image(path: &std::path::Path) -> anyhow::Result<image::GrayImage> {
+    crate::vision::gray::read_image(path).map_err(crate::input_error)
+}

@@ -24,7 +24,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let frames = args
         .frames
         .iter()
-        .map(|path| crate::vision::gray::read_image(path).map_err(crate::input_error))
+        .map(|path| super::read_image(path))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let recipe = args.recipe.as_deref().unwrap_or("graph");
     let (text, steps) = match recipe {
