@@ -134,37 +134,28 @@ trait Bin: Copy + Ord + Default {
     fn count(self) -> i32;
 }
 
-impl Bin for i16 {
-    #[inline]
-    fn vote(&mut self) -> i16 {
-        *self += 1;
-        *self
-    }
-    #[inline]
-    fn unvote(&mut self) {
-        *self -= 1;
-    }
-    #[inline]
-    fn count(self) -> i32 {
-        self as i32
-    }
+/// The same counting for both widths.
+macro_rules! impl_bin {
+    ($($t:ty),*) => {$(
+        impl Bin for $t {
+            #[inline]
+            fn vote(&mut self) -> $t {
+                *self += 1;
+                *self
+            }
+            #[inline]
+            fn unvote(&mut self) {
+                *self -= 1;
+            }
+            #[inline]
+            fn count(self) -> i32 {
+                self as i32
+            }
+        }
+    )*};
 }
 
-impl Bin for i32 {
-    #[inline]
-    fn vote(&mut self) -> i32 {
-        *self += 1;
-        *self
-    }
-    #[inline]
-    fn unvote(&mut self) {
-        *self -= 1;
-    }
-    #[inline]
-    fn count(self) -> i32 {
-        self
-    }
-}
+impl_bin!(i16, i32);
 
 // The accumulator's length is a power of two, so masking an index proves it in bounds (one
 // AND instead of a compare and branch per vote) without `unsafe`; valid indices are unchanged.
