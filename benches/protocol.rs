@@ -4,11 +4,11 @@
 //!
 //! Run: `cargo bench --bench protocol`
 
-use honeycombd::calibration::CalibrationConfig;
-use honeycombd::detection::{Detection, Node};
+use honeycombd::calib::CalibrationConfig;
+use honeycombd::link::protocol::{encode, split_result, Decoder, Encoder, Message, WireNode};
 use honeycombd::link::sim::{self, Event, SimOptions};
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
-use honeycombd::protocol::{encode, split_result, Decoder, Encoder, Message, WireNode};
+use honeycombd::recipe::detection::{Detection, Node};
 use std::hint::black_box;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;

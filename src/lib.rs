@@ -5,52 +5,50 @@
 //!
 //! The principal types have the same shape as a search tool's reader, matcher and sink:
 //!
-//! * a **source** yields [`frame::RawFrame`]s, in the camera's own pixel format, from a live
-//!   V4L2 camera ([`camera`]) or from a recording or image files ([`recording`]);
-//! * a **recipe** ([`recipe::Detect`]) turns the grey frame into a [`detection::Detection`]:
-//!   nodes, walls between them and line segments. `paper` is the published sequence of
-//!   morphology and probabilistic Hough; `graph` ([`graph`]) builds the wall/node graph with
-//!   sub-pixel nodes and is the default;
-//! * **sinks** ([`sinks`]) receive the results: the serial link to the controller
-//!   ([`link`]), JSON lines, overlay images.
+//! * a **source** ([`source`]) yields [`RawFrame`](source::frame::RawFrame)s, in the camera's
+//!   own pixel format, from a live V4L2 camera ([`source::camera`]) or from a recording or
+//!   image files ([`source::recording`]);
+//! * a **recipe** ([`recipe`]) turns the grey frame into a
+//!   [`Detection`](recipe::detection::Detection): nodes, walls between them and line segments.
+//!   `paper` is the published sequence of morphology and probabilistic Hough; `graph`
+//!   ([`recipe::graph`]) builds the wall/node graph with sub-pixel nodes and is the default.
+//!   The image functions both are made of are in [`recipe::vision`], a leaf library;
+//! * **sinks** ([`sink`]) receive the results in frame order: the serial link to the
+//!   controller ([`link`]), JSON lines, overlay images.
 //!
-//! [`pipeline`] joins them on worker threads with bounded channels that never block the
-//! camera. The stages themselves are plain functions over images in [`vision`].
+//! # A frame's way
+//!
+//! 1. [`Source::next`](source::Source::next) returns a [`RawFrame`](source::frame::RawFrame)
+//!    (YUYV, MJPEG, GREY or RGB24 bytes, a sequence number, a capture time);
+//! 2. the capture thread of [`Pipeline`](daemon::pipeline::Pipeline) puts it on a bounded
+//!    queue that never blocks the camera (the oldest waiting frame is dropped instead);
+//! 3. a worker decodes it to grey ([`source::frame::Decoder`]) and runs the recipe's
+//!    [`Detect`](recipe::Detect) on it;
+//! 4. the ordering stage of the pipeline puts the results back in frame order as
+//!    [`FrameResult`](sink::FrameResult)s and hands each to every [`Sink`](sink::Sink);
+//! 5. [`LinkSink`](sink::LinkSink) passes it to the serial link's own thread
+//!    ([`link::SerialSink`]), which maps pixels to table millimetres ([`calib`]) and delivers
+//!    them over the protocol of [`link::protocol`]; [`JsonSink`](sink::JsonSink) and
+//!    [`OverlaySink`](sink::OverlaySink) write files.
+//!
+//! [`daemon`] assembles this from the config ([`daemon::config`]) for `run`, `replay` and
+//! `demo`, with systemd notification and logging; [`tools`] holds what works around
+//! detection (ground truth, evaluation, synthetic frames, tuning), and [`cli`] the
+//! subcommands. [`validate`] and [`error`] are the leaves every module may use.
 //!
 //! Pixel convention everywhere: pixel centres at integer coordinates, (0,0) is the centre of
 //! the top-left pixel, x right, y down.
 
-pub mod calibration;
-pub mod camera;
+pub mod calib;
 pub mod cli;
-pub mod config;
 pub mod daemon;
-pub mod detection;
-pub mod eval;
-pub mod frame;
-pub mod graph;
+pub mod error;
 pub mod link;
-pub mod logging;
-pub mod notify;
-pub mod overlay;
-pub mod pipeline;
-pub mod protocol;
+pub mod map;
 pub mod recipe;
-pub mod recording;
-pub mod sinks;
+pub mod sink;
 pub mod source;
-pub mod synth;
-pub mod truth;
-pub mod tune;
-pub mod vision;
+pub mod tools;
+pub mod validate;
 
-/// Errors that come from bad input (a file, a config value, a frame): the CLI prints them as
-/// one line and exits with code 2, unlike internal failures (code 1).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct InputError(pub String);
-
-/// Shorthand for returning an [`InputError`] wrapped in `anyhow`.
-pub fn input_error(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(InputError(msg.into()))
-}
+pub use error::{input_error, InputError};

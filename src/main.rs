@@ -73,10 +73,10 @@ fn main() {
     };
     if let Err(err) = result {
         // One line, whatever the depth of the cause chain: the journal and the operator read it.
-        let style = honeycombd::logging::Style::detect();
+        let style = honeycombd::daemon::logging::Style::detect();
         eprint!(
             "{}",
-            honeycombd::logging::fatal_line(style, &format!("{err:#}"))
+            honeycombd::daemon::logging::fatal_line(style, &format!("{err:#}"))
         );
         let bad_input = err
             .chain()

@@ -1,8 +1,8 @@
 //! Live capture against whatever V4L2 capture device this machine has (a USB camera, or the
 //! kernel's vivid driver in the VM tests). Without one, each test prints that it skipped.
 
-use honeycombd::camera::{query_formats, Camera, CameraConfig};
-use honeycombd::frame::{Decoder, PixelFormat};
+use honeycombd::source::camera::{query_formats, Camera, CameraConfig};
+use honeycombd::source::frame::{Decoder, PixelFormat};
 use honeycombd::source::{Next, Source};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -152,7 +152,7 @@ fn record_stores_frames_that_replay_decodes() {
         .status()
         .unwrap();
     assert!(status.success());
-    let mut replay = honeycombd::recording::Replay::open(&out, Default::default()).unwrap();
+    let mut replay = honeycombd::source::recording::Replay::open(&out, Default::default()).unwrap();
     let mut frames = 0;
     while let Next::Frame(frame) = replay.next().unwrap() {
         assert_eq!(frame.format, format);

@@ -1,7 +1,7 @@
 //! Decoding of camera-shaped buffers: what a UVC or CSI camera hands out, byte for byte,
 //! including the ways such buffers go wrong.
 
-use honeycombd::frame::{encode, validate, Decoder, FrameError, PixelFormat, RawFrame};
+use honeycombd::source::frame::{encode, validate, Decoder, FrameError, PixelFormat, RawFrame};
 use image::GrayImage;
 
 fn raw(format: PixelFormat, width: u32, height: u32, data: Vec<u8>) -> RawFrame {

@@ -3,10 +3,10 @@
 //! `honeycombd eval` (one-to-one, greedy by distance, within max(2, 0.15·cell size); unmatched
 //! detections near the border count neither way).
 
-use honeycombd::detection::Detection;
-use honeycombd::graph::{GraphDetector, GraphParams};
+use honeycombd::recipe::detection::Detection;
+use honeycombd::recipe::graph::{GraphDetector, GraphParams};
 use honeycombd::recipe::{Detect, Trace};
-use honeycombd::truth::Truth;
+use honeycombd::tools::truth::Truth;
 use std::path::{Path, PathBuf};
 
 mod common;

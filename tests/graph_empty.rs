@@ -1,6 +1,6 @@
 //! Frames without a honeycomb: the `graph` recipe returns no or very few nodes, without panic.
 
-use honeycombd::graph::{GraphDetector, GraphParams};
+use honeycombd::recipe::graph::{GraphDetector, GraphParams};
 use honeycombd::recipe::{Detect, Trace};
 use image::{GrayImage, Luma};
 

@@ -3,8 +3,8 @@
 //! and STATUS lines while results flow, STOPPING and a clean exit on SIGTERM; and no more
 //! WATCHDOG pings once the source stalls, though the process is still alive.
 
-use honeycombd::frame::{encode, PixelFormat, RawFrame};
-use honeycombd::recording::Writer;
+use honeycombd::source::frame::{encode, PixelFormat, RawFrame};
+use honeycombd::source::recording::Writer;
 use std::io::Read;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
@@ -24,7 +24,7 @@ fn small_recording(dir: &Path) -> PathBuf {
     let path = dir.join("recording");
     let mut writer = Writer::create(&path).unwrap();
     for seq in 0..4u64 {
-        let (full, _truth) = honeycombd::synth::render("clean", seq + 1).unwrap();
+        let (full, _truth) = honeycombd::tools::synth::render("clean", seq + 1).unwrap();
         let (w, h) = (320, 240);
         let crop =
             image::imageops::crop_imm(&full, (full.width() - w) / 2, (full.height() - h) / 2, w, h)

@@ -1,10 +1,10 @@
 //! Recordings: write with `recording::Writer`, read back with `recording::Replay`, in the
 //! camera formats; corrupt frames, truncated indexes and missing files.
 
-use honeycombd::frame::{encode, PixelFormat, RawFrame};
-use honeycombd::recording::{Replay, ReplayOptions, Writer, INDEX_FILE};
+use honeycombd::source::frame::{encode, PixelFormat, RawFrame};
+use honeycombd::source::recording::{Replay, ReplayOptions, Writer, INDEX_FILE};
 use honeycombd::source::{Next, Source};
-use honeycombd::truth::{Truth, TruthNode};
+use honeycombd::tools::truth::{Truth, TruthNode};
 use image::GrayImage;
 use std::path::Path;
 use std::time::{Duration, Instant};

@@ -2,9 +2,9 @@
 //! same nodes as `detect`, corrupt frames are counted and skipped, slow workers make capture
 //! drop frames instead of slowing down, and SIGTERM stops it cleanly with the last result out.
 
-use honeycombd::detection::Detection;
+use honeycombd::recipe::detection::Detection;
 use honeycombd::recipe::{detector, RecipeConfig, Trace};
-use honeycombd::recording::{Replay, ReplayOptions};
+use honeycombd::source::recording::{Replay, ReplayOptions};
 use honeycombd::source::{Next, Source};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -280,10 +280,10 @@ fn sigterm_on_a_looping_replay_exits_0_within_2_s_with_the_last_result_flushed()
 /// rejected frame reaches the final statistics and every good frame still comes out.
 #[test]
 fn a_run_of_corrupt_frames_is_logged_once_and_counted_whole() {
-    use honeycombd::frame::{encode, PixelFormat, RawFrame};
+    use honeycombd::source::frame::{encode, PixelFormat, RawFrame};
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("rec");
-    let mut writer = honeycombd::recording::Writer::create(&dir).unwrap();
+    let mut writer = honeycombd::source::recording::Writer::create(&dir).unwrap();
     let gray =
         image::GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 7 + y * 3) % 256) as u8]));
     let jpeg = encode(&gray, PixelFormat::Mjpeg);

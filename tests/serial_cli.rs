@@ -1,9 +1,9 @@
 //! `honeycombd controller-sim` and `honeycombd listen` as programs: real binaries on kernel
 //! ptys, their `--json` output checked node by node, and their errors on bad input.
 
-use honeycombd::calibration::CalibrationConfig;
-use honeycombd::detection::{Detection, Node};
+use honeycombd::calib::CalibrationConfig;
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
+use honeycombd::recipe::detection::{Detection, Node};
 use serialport::SerialPort;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Command, Stdio};
@@ -131,8 +131,11 @@ fn listen_decodes_traffic() {
     std::thread::sleep(Duration::from_millis(300));
     let mut bytes = vec![0x55, 0x66, 0x00];
     bytes.extend(
-        honeycombd::protocol::encode(9, &honeycombd::protocol::Message::Ping { token: 77 })
-            .unwrap(),
+        honeycombd::link::protocol::encode(
+            9,
+            &honeycombd::link::protocol::Message::Ping { token: 77 },
+        )
+        .unwrap(),
     );
     pty.controller.write_all(&bytes).unwrap();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();

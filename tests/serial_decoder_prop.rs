@@ -1,7 +1,7 @@
 //! Property tests of the frame decoder: arbitrary bytes never make it panic, hang or hold more
 //! than one frame's worth of memory, and valid frames mixed with garbage come out exactly.
 
-use honeycombd::protocol::{
+use honeycombd::link::protocol::{
     encode, split_result, CameraState, Decoder, Frame, Message, Mode, Status, WireNode,
     MAX_WIRE_FRAME,
 };

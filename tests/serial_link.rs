@@ -1,11 +1,11 @@
 //! The serial link over real kernel pseudo-terminals: the daemon's `SerialSink` on one end, the
 //! reference controller on the other, with noise, silence and a vanishing port in between.
 
-use honeycombd::calibration::CalibrationConfig;
-use honeycombd::detection::{Detection, Node};
+use honeycombd::calib::CalibrationConfig;
+use honeycombd::link::protocol::{CameraState, Message, Mode};
 use honeycombd::link::sim::{self, CompleteResult, Controller, Event, SimOptions, SimStats};
 use honeycombd::link::{pty_pair, LinkState, LinkStats, PtyPair, SerialConfig, SerialSink};
-use honeycombd::protocol::{CameraState, Message, Mode};
+use honeycombd::recipe::detection::{Detection, Node};
 use serialport::SerialPort;
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -2,7 +2,7 @@
 //! produces, and that the decoder reads each back to the same message. On a mismatch the test
 //! prints the block the document should contain.
 
-use honeycombd::protocol::{
+use honeycombd::link::protocol::{
     encode, CameraState, Decoder, Encoder, Frame, Message, Mode, NodesChunk, Status, WireNode,
     UNIT_UM, VERSION,
 };
@@ -78,7 +78,7 @@ fn examples() -> Vec<(&'static str, u16, Message)> {
 fn hex_lines(bytes: &[u8]) -> String {
     bytes
         .chunks(16)
-        .map(honeycombd::protocol::hex)
+        .map(honeycombd::link::protocol::hex)
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -134,7 +134,7 @@ fn doc_examples_decode_back() {
 fn doc_states_the_crc_test_vector() {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md"))
         .expect("docs/protocol.md");
-    let check = honeycombd::protocol::CRC16.checksum(b"123456789");
+    let check = honeycombd::link::protocol::CRC16.checksum(b"123456789");
     assert!(
         doc.contains(&format!("0x{check:04X}")),
         "doc lacks 0x{check:04X}"

@@ -57,7 +57,7 @@ fn allocations_per_frame(recipe: &str, frames: &[image::GrayImage]) -> usize {
 #[test]
 fn detection_in_steady_state_allocates_only_its_result() {
     let frames: Vec<_> = (1..=3)
-        .map(|seed| honeycombd::synth::render("clean", seed).unwrap().0)
+        .map(|seed| honeycombd::tools::synth::render("clean", seed).unwrap().0)
         .collect();
     // The graph result: nodes, edges and segments, one allocation each.
     let graph = allocations_per_frame("graph", &frames);

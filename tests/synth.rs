@@ -1,8 +1,8 @@
 //! The synthetic renderer: its truth is consistent and accurate, seeds are reproducible,
 //! every preset renders what it promises, and bad preset names are clear errors.
 
-use honeycombd::synth::{render, PRESETS};
-use honeycombd::truth::Truth;
+use honeycombd::tools::synth::{render, PRESETS};
+use honeycombd::tools::truth::Truth;
 use image::GrayImage;
 use std::collections::HashMap;
 

@@ -1,11 +1,11 @@
 //! `tune` against ground truth: parameters tuned on an unlabelled frame are at least as good
 //! as the defaults on that condition, and the written section is a valid config.
 
-use honeycombd::config::Config;
-use honeycombd::eval;
-use honeycombd::graph::{GraphDetector, GraphParams};
+use honeycombd::daemon::config::Config;
+use honeycombd::recipe::graph::{GraphDetector, GraphParams};
 use honeycombd::recipe::{Detect, Trace};
-use honeycombd::truth::Truth;
+use honeycombd::tools::eval;
+use honeycombd::tools::truth::Truth;
 
 mod common;
 use common::dev_dir;
@@ -28,7 +28,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
             .into_luma8();
         let truth = Truth::load(&dir.join(format!("{stem}.truth.json"))).unwrap();
         let defaults = GraphParams::default();
-        let (tuned, _) = honeycombd::tune::tune(std::slice::from_ref(&img), &defaults);
+        let (tuned, _) = honeycombd::tools::tune::tune(std::slice::from_ref(&img), &defaults);
         let (f_default, f_tuned) = (
             node_f1(&defaults, &img, &truth),
             node_f1(&tuned, &img, &truth),
@@ -38,7 +38,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
             f_tuned >= f_default - 0.002,
             "{stem}: {f_tuned} < {f_default}"
         );
-        let section = honeycombd::tune::config_section("graph", &tuned);
+        let section = honeycombd::tools::tune::config_section("graph", &tuned);
         let config = Config::parse(&section).unwrap();
         assert_eq!(config.recipe.graph, tuned);
     }
@@ -47,7 +47,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
 #[test]
 fn quality_prefers_a_honeycomb_to_nothing() {
     let blank = image::GrayImage::from_pixel(320, 240, image::Luma([90]));
-    let q = honeycombd::tune::evaluate(&[blank], &GraphParams::default());
+    let q = honeycombd::tools::tune::evaluate(&[blank], &GraphParams::default());
     assert_eq!(q.good_nodes, 0);
     assert!(q.score <= 0.0);
 }
@@ -67,7 +67,7 @@ fn crop(
     let nodes: Vec<_> = truth
         .nodes
         .iter()
-        .map(|n| honeycombd::truth::TruthNode {
+        .map(|n| honeycombd::tools::truth::TruthNode {
             x: n.x - x0 as f64,
             y: n.y - y0 as f64,
             ..*n
@@ -96,13 +96,14 @@ fn tuned_paper_recipe_finds_the_walls_of_a_backlit_block() {
     // The published recipe with its defaults sees a backlit block's bright panel as walls;
     // tuned on other unlabelled frames, it must find most walls of a held-out frame.
     let frame = |seed| {
-        let (img, truth) = honeycombd::synth::render("backlit", seed).unwrap();
+        let (img, truth) = honeycombd::tools::synth::render("backlit", seed).unwrap();
         crop(&img, &truth, 400, 300, 480, 360)
     };
     let tuning: Vec<_> = [11, 12].into_iter().map(|s| frame(s).0).collect();
     let (held_out, truth) = frame(13);
     let defaults = honeycombd::recipe::PaperParams::default();
-    let (tuned, _) = honeycombd::tune::tune_paper(&tuning, &defaults, &GraphParams::default());
+    let (tuned, _) =
+        honeycombd::tools::tune::tune_paper(&tuning, &defaults, &GraphParams::default());
     let coverage = |p: &honeycombd::recipe::PaperParams| {
         let det = honeycombd::recipe::StageDetector::new(&p.stages())
             .detect(&held_out, &mut Trace::default());
@@ -113,6 +114,6 @@ fn tuned_paper_recipe_finds_the_walls_of_a_backlit_block() {
     println!("backlit: paper coverage/false-line default {before:?}, tuned {after:?} ({tuned:?})");
     assert!(after.0 > before.0 + 0.3, "{before:?} -> {after:?}");
     assert!(after.1 < 0.1, "{after:?}");
-    let section = honeycombd::tune::config_section("paper", &tuned);
+    let section = honeycombd::tools::tune::config_section("paper", &tuned);
     assert_eq!(Config::parse(&section).unwrap().recipe.paper, tuned);
 }

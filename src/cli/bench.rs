@@ -1,14 +1,15 @@
 //! `honeycombd bench`: time per frame of each recipe stage and of whole recipes, on one
-//! thread, as median and p95 over many runs; then the daemon's [`crate::pipeline`] replaying
+//! thread, as median and p95 over many runs; then the daemon's [`crate::daemon::pipeline`] replaying
 //! each frame as a recording in camera formats (YUYV and MJPEG, so decoding is in the path)
 //! with 1 and N workers: frames/s, drops, capture-to-sink latency, CPU per frame and resident
 //! memory sampled during the run; and an overhead run that detects nothing, which leaves the
 //! pipeline's own cost. Figures are printed, never asserted: run it from a release build.
 
-use crate::config::Config;
-use crate::frame::{PixelFormat, RawFrame};
-use crate::pipeline::{Pipeline, Stats};
+use crate::daemon::config::Config;
+use crate::daemon::pipeline::Pipeline;
+use crate::daemon::stats::Stats;
 use crate::recipe::{Detect, Trace};
+use crate::source::frame::{PixelFormat, RawFrame};
 use crate::source::{Next, Source, SourceCounters};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -116,13 +117,13 @@ pub fn time_recipe(
     detector: &mut dyn crate::recipe::Detect,
     gray: &image::GrayImage,
     runs: u32,
-) -> (crate::detection::Detection, Vec<(String, Spread)>) {
+) -> (crate::recipe::detection::Detection, Vec<(String, Spread)>) {
     let mut trace = Trace::timings_only();
     for _ in 0..2 {
         trace.timings_ms.clear();
         detector.detect(gray, &mut trace);
     }
-    let mut detection = crate::detection::Detection::default();
+    let mut detection = crate::recipe::detection::Detection::default();
     let mut order: Vec<String> = Vec::new();
     let mut samples: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut totals = Vec::with_capacity(runs as usize);
@@ -187,7 +188,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     if frames.is_empty() {
         for preset in SYNTH_PRESETS {
-            let (gray, _) = crate::synth::render(preset, 1)?;
+            let (gray, _) = crate::tools::synth::render(preset, 1)?;
             frames.push((format!("synth:{preset}:1"), gray));
         }
     }
@@ -432,14 +433,14 @@ fn write_recording(
     gray: &image::GrayImage,
     format: PixelFormat,
 ) -> anyhow::Result<u64> {
-    let mut writer = crate::recording::Writer::create(dir)?;
+    let mut writer = crate::source::recording::Writer::create(dir)?;
     let frame = RawFrame {
         seq: 0,
         timestamp_us: 0,
         format,
         width: gray.width(),
         height: gray.height(),
-        data: crate::frame::encode(gray, format),
+        data: crate::source::frame::encode(gray, format),
     };
     writer.write(&frame, None)?;
     writer.finish()?;
@@ -500,9 +501,9 @@ pub fn replay_recording(
         observer: Box::new(()),
         hooks: Default::default(),
     };
-    let replay = crate::recording::Replay::open(
+    let replay = crate::source::recording::Replay::open(
         dir,
-        crate::recording::ReplayOptions {
+        crate::source::recording::ReplayOptions {
             realtime: false,
             looping: true,
         },
@@ -567,8 +568,8 @@ impl Detect for NoDetection {
         &mut self,
         gray: &image::GrayImage,
         _trace: &mut Trace,
-    ) -> crate::detection::Detection {
-        crate::detection::Detection {
+    ) -> crate::recipe::detection::Detection {
+        crate::recipe::detection::Detection {
             width: gray.width(),
             height: gray.height(),
             ..Default::default()
@@ -579,7 +580,7 @@ impl Detect for NoDetection {
 /// A looped recording cut to a number of frames and, optionally, offered at a fixed rate like
 /// a camera: then it is live, and the pipeline drops what the workers cannot take.
 struct Paced {
-    replay: crate::recording::Replay,
+    replay: crate::source::recording::Replay,
     left: u64,
     period: Option<Duration>,
     due: Instant,

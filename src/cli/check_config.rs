@@ -1,6 +1,6 @@
 //! `honeycombd check-config FILE`: validates a config without starting anything.
 
-use crate::config::Config;
+use crate::daemon::config::Config;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]

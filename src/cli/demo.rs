@@ -2,14 +2,14 @@
 //! bundled recording → the pipeline → the serial link over a kernel pseudo-terminal pair →
 //! the reference controller on a thread of this process, which prints what it receives.
 
-use crate::config::Config;
-use crate::daemon::{serve, LinkSink};
+use crate::daemon::config::Config;
+use crate::daemon::notify::Notifier;
+use crate::daemon::serve;
 use crate::link::sim::{run_controller, Event, SimOptions};
 use crate::link::{pty_pair, SerialSink};
-use crate::notify::Notifier;
-use crate::pipeline::Sink;
-use crate::recording::{Replay, ReplayOptions};
-use crate::sinks::OverlaySink;
+use crate::sink::OverlaySink;
+use crate::sink::{LinkSink, Sink};
+use crate::source::recording::{Replay, ReplayOptions};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -46,7 +46,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
-    crate::logging::init(&config.logging);
+    crate::daemon::logging::init(&config.logging);
     let source_path = args.source.unwrap_or_else(default_recording);
     let source = Replay::open(&source_path, ReplayOptions::default())?;
     let frames = source.len();

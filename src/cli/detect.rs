@@ -2,7 +2,7 @@
 //! `docs/json.md`), optionally with stage timings, every intermediate stage image and an
 //! overlay of the result.
 
-use crate::config::Config;
+use crate::daemon::config::Config;
 use crate::recipe::{self, Trace};
 use anyhow::Context;
 use std::io::Write;
@@ -99,7 +99,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             } else {
                 overlay.clone()
             };
-            crate::overlay::draw(&gray, &detection)
+            crate::sink::overlay::draw(&gray, &detection)
                 .save(&out)
                 .map_err(|e| {
                     crate::input_error(format!("{}: cannot write overlay: {e}", out.display()))

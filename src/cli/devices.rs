@@ -1,7 +1,7 @@
 //! `honeycombd devices`: the V4L2 devices of this machine with their driver, card, stable
 //! links, capture formats with sizes and frame rates, and controls with ranges and values.
 
-use crate::camera::{query_controls, query_formats};
+use crate::source::camera::{query_controls, query_formats};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -96,7 +96,7 @@ fn describe(path: &Path) -> String {
         Ok(formats) => {
             let _ = writeln!(out, "  formats:");
             for f in formats {
-                let usable = crate::frame::PixelFormat::from_fourcc(
+                let usable = crate::source::frame::PixelFormat::from_fourcc(
                     f.fourcc.as_bytes().try_into().unwrap_or_default(),
                 )
                 .map(|p| format!(" = {p}"))

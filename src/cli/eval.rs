@@ -1,11 +1,11 @@
 //! `honeycombd eval`: scores a recipe, or detections made by another program, against the
-//! ground truth of a directory of frames, with the metrics of [`crate::eval`].
+//! ground truth of a directory of frames, with the metrics of [`crate::tools::eval`].
 
-use crate::config::Config;
-use crate::detection::Detection;
-use crate::eval::{self, ImageScore, Metrics};
+use crate::daemon::config::Config;
+use crate::recipe::detection::Detection;
 use crate::recipe::Trace;
-use crate::truth::Truth;
+use crate::tools::eval::{self, ImageScore, Metrics};
+use crate::tools::truth::Truth;
 use serde::Serialize;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};

@@ -2,7 +2,7 @@
 //! controller. It only listens, never answers: connect it to a second adapter tapping the line
 //! (the daemon holds its own port exclusively).
 
-use crate::protocol::{self, Decoder};
+use crate::link::protocol::{self, Decoder};
 use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -18,5 +18,5 @@ pub mod tune;
 /// An image file given on the command line, as grey: a bad file is an input error (exit 2)
 /// naming it.
 pub fn read_image(path: &std::path::Path) -> anyhow::Result<image::GrayImage> {
-    crate::vision::gray::read_image(path).map_err(crate::input_error)
+    crate::source::gray::read_image(path).map_err(crate::input_error)
 }

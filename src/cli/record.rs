@@ -3,8 +3,8 @@
 //! SIGINT or SIGTERM ends a recording early but whole: the frame being written is finished,
 //! the index is synced and the exit status is 0.
 
-use crate::camera::Camera;
-use crate::recording::Writer;
+use crate::source::camera::Camera;
+use crate::source::recording::Writer;
 use crate::source::{Next, Source};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,8 +34,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.frames == 0 {
         return Err(crate::input_error("--frames: must be at least 1"));
     }
-    let all = crate::config::Config::load_or_default(args.config.as_ref())?;
-    crate::logging::init(&all.logging);
+    let all = crate::daemon::config::Config::load_or_default(args.config.as_ref())?;
+    crate::daemon::logging::init(&all.logging);
     let mut config = all.camera;
     config.device = args.device.clone();
     let stop = Arc::new(AtomicBool::new(false));

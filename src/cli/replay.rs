@@ -1,8 +1,8 @@
 //! `honeycombd replay SOURCE`: a recording, an image directory or one image through the same
 //! pipeline and sinks as the live daemon. Flags override the config.
 
-use crate::config::Config;
-use crate::recording::{Replay, ReplayOptions};
+use crate::daemon::config::Config;
+use crate::source::recording::{Replay, ReplayOptions};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -37,8 +37,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             port.display()
         );
     }
-    crate::logging::init(&config.logging);
-    let notifier = crate::notify::Notifier::from_env()?;
+    crate::daemon::logging::init(&config.logging);
+    let notifier = crate::daemon::notify::Notifier::from_env()?;
     let stop = crate::daemon::stop_on_signal(notifier.clone())?;
     let source = Replay::open(
         &args.source,

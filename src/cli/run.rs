@@ -1,6 +1,6 @@
 //! `honeycombd run`: the daemon — camera → pipeline → sinks, until SIGTERM.
 
-use crate::config::Config;
+use crate::daemon::config::Config;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -13,12 +13,12 @@ pub struct Args {
 pub fn main(args: Args) -> anyhow::Result<()> {
     let path = args
         .config
-        .unwrap_or_else(|| PathBuf::from(crate::config::DEFAULT_PATH));
+        .unwrap_or_else(|| PathBuf::from(crate::daemon::config::DEFAULT_PATH));
     let config = Config::load(&path)?;
-    crate::logging::init(&config.logging);
-    let notifier = crate::notify::Notifier::from_env()?;
+    crate::daemon::logging::init(&config.logging);
+    let notifier = crate::daemon::notify::Notifier::from_env()?;
     let stop = crate::daemon::stop_on_signal(notifier.clone())?;
-    let camera = crate::camera::Camera::open_waiting(&config.camera)?;
+    let camera = crate::source::camera::Camera::open_waiting(&config.camera)?;
     let sinks = crate::daemon::sinks_from_config(&config)?;
     crate::daemon::serve(&config, Box::new(camera), sinks, notifier, stop)?;
     Ok(())

@@ -1,7 +1,7 @@
 //! `honeycombd synth`: writes synthetic frames of a preset with their truth files
 //! (`STEM.png` and `STEM.truth.json`, `STEM = PRESET_SEED`) for seeds `seed..seed+count`.
 
-use crate::frame::{PixelFormat, RawFrame};
+use crate::source::frame::{PixelFormat, RawFrame};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -29,9 +29,9 @@ pub struct Args {
 const FRAME_INTERVAL_US: u64 = 33_333;
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    if !crate::synth::PRESETS.contains(&args.preset.as_str()) {
+    if !crate::tools::synth::PRESETS.contains(&args.preset.as_str()) {
         // Same message as the library's, before any directory is created.
-        crate::synth::render(&args.preset, args.seed)?;
+        crate::tools::synth::render(&args.preset, args.seed)?;
     }
     if args.count == 0 {
         return Err(crate::input_error("--count: must be at least 1"));
@@ -52,7 +52,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                         "--recording {name}: not a camera format (GREY, YUYV, MJPEG)"
                     ))
                 })?;
-            Some((format, crate::recording::Writer::create(&args.out)?))
+            Some((format, crate::source::recording::Writer::create(&args.out)?))
         }
     };
     for k in 0..u64::from(args.count) {
@@ -61,7 +61,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .checked_add(k)
             .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
         let started = std::time::Instant::now();
-        let (image, truth) = crate::synth::render(&args.preset, seed)?;
+        let (image, truth) = crate::tools::synth::render(&args.preset, seed)?;
         let render_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some((format, writer)) = recording.as_mut() {
             let frame = RawFrame {
@@ -70,7 +70,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 format: *format,
                 width: image.width(),
                 height: image.height(),
-                data: crate::frame::encode(&image, *format),
+                data: crate::source::frame::encode(&image, *format),
             };
             writer.write(&frame, Some(&truth))?;
             println!(

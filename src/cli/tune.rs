@@ -20,7 +20,7 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let config = crate::config::Config::load_or_default(args.config.as_ref())?;
+    let config = crate::daemon::config::Config::load_or_default(args.config.as_ref())?;
     let frames = args
         .frames
         .iter()
@@ -29,13 +29,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let recipe = args.recipe.as_deref().unwrap_or("graph");
     let (text, steps) = match recipe {
         "graph" => {
-            let (best, steps) = crate::tune::tune(&frames, &config.recipe.graph);
-            (crate::tune::config_section("graph", &best), steps)
+            let (best, steps) = crate::tools::tune::tune(&frames, &config.recipe.graph);
+            (crate::tools::tune::config_section("graph", &best), steps)
         }
         "paper" => {
             let (best, steps) =
-                crate::tune::tune_paper(&frames, &config.recipe.paper, &config.recipe.graph);
-            (crate::tune::config_section("paper", &best), steps)
+                crate::tools::tune::tune_paper(&frames, &config.recipe.paper, &config.recipe.graph);
+            (crate::tools::tune::config_section("paper", &best), steps)
         }
         other => {
             return Err(crate::input_error(format!(

@@ -1,12 +1,12 @@
 //! The serial link to the cutting controller: the `[serial]` config section, port handling
 //! (exclusive open, re-open with back-off) and reliable, bandwidth-bounded delivery of results
-//! over the protocol of [`crate::protocol`] (`docs/protocol.md`).
+//! over the protocol of [`crate::link::protocol`] (`docs/protocol.md`).
 //!
 //! # API for the pipeline
 //!
 //! ```no_run
-//! # use honeycombd::{link::{SerialConfig, SerialSink}, calibration::CalibrationConfig};
-//! # use honeycombd::{detection::Detection, protocol::CameraState};
+//! # use honeycombd::{link::{SerialConfig, SerialSink}, calib::CalibrationConfig};
+//! # use honeycombd::{recipe::detection::Detection, link::protocol::CameraState};
 //! let sink = SerialSink::start(&SerialConfig::default(), &CalibrationConfig::default())?;
 //! // For every result, from any thread; never blocks: the newest result supersedes an unsent one.
 //! sink.offer(17, 1_000_000, &Detection::default());
@@ -25,14 +25,15 @@
 //! One thread owns the port. It holds at most one result in flight and one waiting (the
 //! newest offered), so memory stays bounded however slow or silent the controller is.
 
+pub mod protocol;
 pub mod sim;
 
-use crate::calibration::{Calibration, CalibrationConfig};
-use crate::config::{check_range, Invalid};
-use crate::detection::Detection;
-use crate::protocol::{
-    self, CameraState, Decoder, Encoder, Message, Mode, NodesChunk, Status, WireNode,
+use crate::calib::{Calibration, CalibrationConfig};
+use crate::link::protocol::{
+    CameraState, Decoder, Encoder, Message, Mode, NodesChunk, Status, WireNode,
 };
+use crate::recipe::detection::Detection;
+use crate::validate::{check_range, Invalid};
 use serde::{Deserialize, Serialize};
 use std::io;
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 //! reassembles NODES chunks into whole results and can be told to drop, corrupt or delay its
 //! ACKs to exercise the daemon's retransmission.
 
-use crate::protocol::{
+use crate::link::protocol::{
     self, Assembled, DecodeError, Decoder, Encoder, Frame, Message, Reassembler, WireNode,
 };
 use serialport::SerialPort;

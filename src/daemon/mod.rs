@@ -1,0 +1,100 @@
+//! The daemon's assembly: config → sinks → pipeline, with the signal handling and the
+//! systemd notifications that `run` (live camera) and `replay` (recording) share, so both
+//! go through exactly the same code after the source is open.
+
+pub mod config;
+pub mod logging;
+pub mod notify;
+pub mod pipeline;
+pub mod stats;
+
+use crate::daemon::config::Config;
+use crate::daemon::notify::Notifier;
+use crate::daemon::pipeline::{Observer, Pipeline, TestHooks};
+use crate::daemon::stats::Stats;
+use crate::link::SerialSink;
+use crate::sink::{JsonSink, LinkSink, OverlaySink, Sink};
+use crate::source::Source;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Sends `WATCHDOG=1` only when a result reaches the sinks, so a stalled camera or a dead
+/// worker stops the pings and systemd restarts the service.
+struct NotifyObserver(Notifier);
+
+impl Observer for NotifyObserver {
+    fn result_delivered(&mut self) {
+        self.0.watchdog();
+    }
+
+    fn statistics(&mut self, stats: &Stats) {
+        self.0.status(&stats.summary());
+    }
+}
+
+/// The stop flag set by SIGINT/SIGTERM. The first signal asks for an orderly stop (finish the
+/// frames in flight, flush the sinks); the process exits 0 once that is done.
+pub fn stop_on_signal(notifier: Notifier) -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if !flag.swap(true, Ordering::SeqCst) {
+            notifier.stopping();
+        }
+    })
+    .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
+    Ok(stop)
+}
+
+/// The sinks the config asks for, in the order they receive each result.
+pub fn sinks_from_config(config: &Config) -> anyhow::Result<Vec<Box<dyn Sink>>> {
+    let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    if config.serial.enabled() {
+        sinks.push(Box::new(LinkSink::new(SerialSink::start(
+            &config.serial,
+            &config.calibration,
+        )?)));
+    }
+    if !config.output.json.is_empty() {
+        sinks.push(Box::new(JsonSink::open(&config.output.json)?));
+    }
+    if !config.output.overlay.is_empty() {
+        sinks.push(Box::new(OverlaySink::new(
+            &config.output.overlay,
+            config.output.overlay_every,
+        )));
+    }
+    Ok(sinks)
+}
+
+/// Runs `source` through the pipeline into `sinks` until the source ends or a signal arrives.
+/// `READY=1` goes out here: the source is open and the sinks (serial port included) are set up.
+pub fn serve(
+    config: &Config,
+    source: Box<dyn Source>,
+    sinks: Vec<Box<dyn Sink>>,
+    notifier: Notifier,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<Stats> {
+    let recipe = config.recipe.clone();
+    // Build one detector up front so a bad recipe fails before READY=1.
+    crate::recipe::detector(&recipe, None)?;
+    let pipeline = Pipeline {
+        config: config.pipeline.clone(),
+        make_detector: Box::new(move || crate::recipe::detector(&recipe, None)),
+        sinks,
+        observer: Box::new(NotifyObserver(notifier.clone())),
+        hooks: TestHooks::from_env(),
+    };
+    notifier.ready();
+    log::info!(
+        "started: recipe {}, {} workers, source {}",
+        config.recipe.name,
+        config.pipeline.worker_count(),
+        source.state()
+    );
+    let stats = pipeline.run(source, stop)?;
+    notifier.stopping();
+    log::info!("stopped: {}", stats.summary());
+    Ok(stats)
+}

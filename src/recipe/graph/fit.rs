@@ -1,0 +1,401 @@
+//! Sub-pixel geometry of the `graph` recipe: every wall is fitted as a straight line on the
+//! grey-level ridge (not on the jagged skeleton), and every node is placed at the
+//! least-squares intersection of its walls' lines.
+
+use super::skel::Topology;
+
+/// A wall fitted as a line: a point on it, its unit direction, and how well it fits.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WallLine {
+    pub cx: f32,
+    pub cy: f32,
+    pub ux: f32,
+    pub uy: f32,
+    /// Mean height of the ridge above its surroundings, in grey levels.
+    pub contrast: f32,
+    /// RMS distance of the ridge points from the line, in pixels.
+    pub residual: f32,
+    /// Share of the samples along the wall where a ridge was found.
+    pub support: f32,
+}
+
+/// How walls are sampled, in pixels.
+#[derive(Debug, Clone, Copy)]
+pub struct FitParams {
+    /// Skeleton pixels closer than this to an end node are left out of the fit (the skeleton
+    /// bends into junctions).
+    pub trim: f32,
+    /// Half length of the intensity profile taken across the wall.
+    pub half_width: f32,
+    /// Profiles whose peak rises less than this above their lowest value are not a ridge.
+    pub min_contrast: f32,
+    /// Widest dip, in samples (pixels), between two runs of a profile that still belong to
+    /// one wall: the glue seam between the two foils of a double wall.
+    pub max_seam: usize,
+}
+
+/// Reusable buffers of [`fit_walls`].
+#[derive(Debug, Default)]
+pub struct FitScratch {
+    points: Vec<[f32; 3]>,
+    profile: Vec<f32>,
+    /// Normal equations per node of [`place_nodes`].
+    normals: Vec<[f64; 5]>,
+}
+
+/// Weighted total-least-squares line through points: centroid and principal direction.
+fn fit_line(points: &[[f32; 3]]) -> Option<(f32, f32, f32, f32)> {
+    let (mut sw, mut sx, mut sy) = (0f64, 0f64, 0f64);
+    for p in points {
+        sw += p[2] as f64;
+        sx += (p[0] * p[2]) as f64;
+        sy += (p[1] * p[2]) as f64;
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    let (mx, my) = (sx / sw, sy / sw);
+    let (mut xx, mut xy, mut yy) = (0f64, 0f64, 0f64);
+    for p in points {
+        let (dx, dy, w) = (p[0] as f64 - mx, p[1] as f64 - my, p[2] as f64);
+        xx += w * dx * dx;
+        xy += w * dx * dy;
+        yy += w * dy * dy;
+    }
+    let angle = 0.5 * (2.0 * xy).atan2(xx - yy);
+    Some((mx as f32, my as f32, angle.cos() as f32, angle.sin() as f32))
+}
+
+/// Grey values along a straight run of `out.len()` points from (x, y) in steps of
+/// (dx, dy), bilinear in 8-bit fixed point (1/256 pixel, so the run's end drifts by at most
+/// `out.len() / 512` pixels). Returns false, leaving `out` unspecified, when a point would
+/// need a pixel outside the image.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::fit::sample_run;
+/// let img = gray_image!(
+///     0, 100, 200;
+///     0, 100, 200;
+///     0, 100, 200);
+/// let mut out = [0.0; 3];
+/// assert!(sample_run(img.as_raw(), 3, 3, (0.0, 0.5), (0.75, 0.0), &mut out));
+/// assert_eq!(out, [0.0, 75.0, 150.0]);
+/// assert!(!sample_run(img.as_raw(), 3, 3, (0.0, 0.5), (1.0, 0.0), &mut out));
+/// ```
+#[inline]
+pub fn sample_run(
+    img: &[u8],
+    width: usize,
+    height: usize,
+    (x, y): (f32, f32),
+    (dx, dy): (f32, f32),
+    out: &mut [f32],
+) -> bool {
+    if !(x >= 0.0 && y >= 0.0) || out.is_empty() {
+        return false;
+    }
+    let (mut fx, mut fy) = ((x * 256.0) as i32, (y * 256.0) as i32);
+    let (sx, sy) = ((dx * 256.0).round() as i32, (dy * 256.0).round() as i32);
+    let last = out.len() as i32 - 1;
+    let (ex, ey) = (fx + sx * last, fy + sy * last);
+    // The right and lower neighbours must exist, so positions stay below the last pixel.
+    let (xmax, ymax) = ((width as i32 - 1) << 8, (height as i32 - 1) << 8);
+    if ex < 0 || ey < 0 || fx.max(ex) >= xmax || fy.max(ey) >= ymax {
+        return false;
+    }
+    for v in out.iter_mut() {
+        let i = (fy >> 8) as usize * width + (fx >> 8) as usize;
+        let (wx, wy) = (fx & 255, fy & 255);
+        // One bounds check for the 2×2 neighbourhood.
+        let quad = &img[i..i + width + 2];
+        let (a, b) = (quad[0] as i32, quad[1] as i32);
+        let (c, d) = (quad[width] as i32, quad[width + 1] as i32);
+        let top = (a << 8) + (b - a) * wx;
+        let bottom = (c << 8) + (d - c) * wx;
+        *v = ((top << 8) + (bottom - top) * wy) as f32 * (1.0 / 65536.0);
+        fx += sx;
+        fy += sy;
+    }
+    true
+}
+
+/// Distance in pixels between profiles along a wall. Every second pixel: the line fit
+/// averages the profiles, and the error of a node is set by the ridge's own noise well before
+/// by the count of profiles (tried on the dev set: stride 1 gives the same RMS within 0.005
+/// px at twice the cost).
+const PROFILE_STRIDE: f32 = 2.0;
+
+/// Most profiles per wall: past a dozen the line's position no longer improves (walls of
+/// large cells get a longer stride).
+const MAX_PROFILES: usize = 16;
+
+/// Fits every wall of `topo` on the ridge of `gray` (`bright`: walls brighter than their
+/// surroundings). `lines` gets one entry per wall.
+///
+/// One pass: profiles are taken across the skeleton's line, and a profile a little oblique
+/// to the ridge still crosses it at the ridge's centre, so refitting on the refined line
+/// changes the nodes by hundredths of a pixel.
+pub fn fit_walls(
+    gray: &image::GrayImage,
+    bright: bool,
+    topo: &Topology,
+    p: &FitParams,
+    lines: &mut Vec<WallLine>,
+    scratch: &mut FitScratch,
+) {
+    let (width, height) = (gray.width() as usize, gray.height() as usize);
+    let gray = gray.as_raw().as_slice();
+    let FitScratch {
+        points: scratch,
+        profile,
+        ..
+    } = scratch;
+    lines.clear();
+    // One sample per pixel across the wall: the centroid below integrates the linear
+    // interpolation between them exactly, so finer steps add no information.
+    let half_steps = p.half_width.ceil().max(1.0) as usize;
+    profile.clear();
+    profile.resize(2 * half_steps + 1, 0.0);
+    for wall in &topo.walls {
+        if !wall.alive {
+            lines.push(WallLine::default());
+            continue;
+        }
+        let a = topo.nodes[wall.a as usize];
+        let b = topo.nodes[wall.b as usize];
+        let pts = &topo.points[wall.start as usize..(wall.start + wall.len) as usize];
+        // Initial line: the skeleton pixels away from the junctions, else the node chord.
+        scratch.clear();
+        for q in pts {
+            let da = (q[0] - a.x).powi(2) + (q[1] - a.y).powi(2);
+            let db = (q[0] - b.x).powi(2) + (q[1] - b.y).powi(2);
+            if da >= p.trim * p.trim && db >= p.trim * p.trim {
+                scratch.push([q[0], q[1], 1.0]);
+            }
+        }
+        let line = if scratch.len() >= 3 {
+            fit_line(scratch)
+        } else {
+            None
+        };
+        let (cx, cy, ux, uy) = line.unwrap_or_else(|| {
+            let (dx, dy) = (b.x - a.x, b.y - a.y);
+            let len = (dx * dx + dy * dy).sqrt().max(1e-6);
+            (0.5 * (a.x + b.x), 0.5 * (a.y + b.y), dx / len, dy / len)
+        });
+        let ta = (a.x - cx) * ux + (a.y - cy) * uy;
+        let tb = (b.x - cx) * ux + (b.y - cy) * uy;
+        let (t0, t1) = (ta.min(tb), ta.max(tb));
+        let (mut s0, mut s1) = (t0 + p.trim, t1 - p.trim);
+        if s1 - s0 < 2.0 {
+            // Short wall: sample its middle half.
+            let mid = 0.5 * (t0 + t1);
+            let quarter = 0.25 * (t1 - t0).max(2.0);
+            s0 = mid - quarter;
+            s1 = mid + quarter;
+        }
+        let (nx, ny) = (-uy, ux);
+        scratch.clear();
+        let mut contrast_sum = 0f32;
+        // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
+        let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
+        let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
+        let stride = if count > 2 { stride } else { s1 - s0 };
+        let first = 0.5 * (s0 + s1) - 0.5 * (count - 1) as f32 * stride;
+        let reach = half_steps as f32;
+        for i in 0..count {
+            let t = first + i as f32 * stride;
+            let (px, py) = (cx + t * ux, cy + t * uy);
+            let from = (px - reach * nx, py - reach * ny);
+            if !sample_run(gray, width, height, from, (nx, ny), profile) {
+                continue;
+            }
+            if !bright {
+                for v in profile.iter_mut() {
+                    *v = 255.0 - *v;
+                }
+            }
+            if let Some((off, c)) = ridge_centre(profile, p.min_contrast, p.max_seam) {
+                let off = off - reach;
+                scratch.push([px + off * nx, py + off * ny, c]);
+                contrast_sum += c;
+            }
+        }
+        let mut result = WallLine {
+            cx,
+            cy,
+            ux,
+            uy,
+            contrast: 0.0,
+            residual: f32::INFINITY,
+            support: 0.0,
+        };
+        if scratch.len() >= 2 {
+            if let Some((x, y, dx, dy)) = fit_line(scratch) {
+                // Keep the direction of travel from a to b.
+                let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
+                let (ux, uy) = (flip * dx, flip * dy);
+                let (nx, ny) = (-uy, ux);
+                let (mut r2, mut sw) = (0f32, 0f32);
+                for q in scratch.iter() {
+                    let d = (q[0] - x) * nx + (q[1] - y) * ny;
+                    r2 += q[2] * d * d;
+                    sw += q[2];
+                }
+                result = WallLine {
+                    cx: x,
+                    cy: y,
+                    ux,
+                    uy,
+                    contrast: contrast_sum / scratch.len() as f32,
+                    residual: (r2 / sw.max(1e-6)).sqrt(),
+                    support: scratch.len() as f32 / count as f32,
+                };
+            }
+        }
+        lines.push(result);
+    }
+}
+
+/// Sub-pixel centre of the ridge in a profile sampled once per pixel, as a position in
+/// samples from its start, with the ridge's height: the centroid of the part of the
+/// piecewise-linear profile that lies above 60 % of the peak's height, taken contiguously
+/// around the peak. Above the middle so that the blurred shoulder of a wall face or of a
+/// fainter parallel edge beside the wall does not pull the centre; contiguous so that a
+/// neighbouring wall is not averaged in.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::ridge_centre;
+/// // A symmetric ridge on a step: the shoulder on the right does not move the centre.
+/// let (centre, height) = ridge_centre(&[10.0, 10.0, 90.0, 170.0, 90.0, 60.0, 60.0], 12.0, 2).unwrap();
+/// assert!((centre - 3.0).abs() < 0.05, "{centre}");
+/// assert_eq!(height, 110.0);
+/// // A peak at the end of the profile is another structure's flank, not a ridge.
+/// assert!(ridge_centre(&[10.0, 20.0, 30.0, 40.0], 12.0, 2).is_none());
+/// ```
+pub fn ridge_centre(profile: &[f32], min_contrast: f32, max_seam: usize) -> Option<(f32, f32)> {
+    let n = profile.len();
+    let (mut peak_i, mut peak) = (0usize, f32::MIN);
+    for (i, &v) in profile.iter().enumerate() {
+        if v > peak {
+            peak = v;
+            peak_i = i;
+        }
+    }
+    // Both sides must fall: a peak at the end of the profile is another structure's flank.
+    if peak_i == 0 || peak_i == n - 1 {
+        return None;
+    }
+    let (mut left_low, mut right_low) = (peak, peak);
+    for &v in &profile[..peak_i] {
+        if v < left_low {
+            left_low = v;
+        }
+    }
+    for &v in &profile[peak_i + 1..] {
+        if v < right_low {
+            right_low = v;
+        }
+    }
+    let base = left_low.max(right_low);
+    let height = peak - base;
+    if height < min_contrast {
+        return None;
+    }
+    let cut = base + 0.6 * height;
+    let (mut i0, mut i1) = (peak_i, peak_i);
+    // A glued double wall shows two foils with a dark seam: runs above the cut separated by
+    // a dip of at most `max_seam` samples belong to one wall.
+    loop {
+        while i0 > 0 && profile[i0 - 1] > cut {
+            i0 -= 1;
+        }
+        let mut j = i0;
+        while j > 0 && i0 - j < max_seam && profile[j - 1] <= cut {
+            j -= 1;
+        }
+        if j > 0 && j < i0 && profile[j - 1] > cut {
+            i0 = j - 1;
+        } else {
+            break;
+        }
+    }
+    loop {
+        while i1 + 1 < n && profile[i1 + 1] > cut {
+            i1 += 1;
+        }
+        let mut j = i1;
+        while j + 1 < n && j - i1 < max_seam && profile[j + 1] <= cut {
+            j += 1;
+        }
+        if j + 1 < n && j > i1 && profile[j + 1] > cut {
+            i1 = j + 1;
+        } else {
+            break;
+        }
+    }
+    // Area and first moment of (profile - cut)+ over the segments from one sample before
+    // the run to one after it, each segment linear between its two samples.
+    let (mut area, mut moment) = (0f32, 0f32);
+    for k in i0.saturating_sub(1)..i1.min(n - 2) + 1 {
+        let (a, b) = (profile[k] - cut, profile[k + 1] - cut);
+        let (ar, mo) = if a >= 0.0 && b >= 0.0 {
+            (0.5 * (a + b), (a + 2.0 * b) / 6.0)
+        } else if a >= 0.0 {
+            let c = a / (a - b); // where the segment falls through the cut
+            (0.5 * a * c, a * c * c / 6.0)
+        } else if b >= 0.0 {
+            let c = a / (a - b); // where it rises through the cut
+            let l = 1.0 - c;
+            (0.5 * b * l, b * l * (l / 3.0 + 0.5 * c))
+        } else {
+            (0.0, 0.0)
+        };
+        area += ar;
+        moment += k as f32 * ar + mo;
+    }
+    Some((moment / area.max(1e-6), height))
+}
+
+/// Places every node at the least-squares intersection of the lines of its accepted walls
+/// (`keep`), pulled weakly toward its skeleton position so a node with one wall, or two
+/// parallel ones, lands on the projection of that position. Returns positions per node.
+pub fn place_nodes(
+    topo: &Topology,
+    lines: &[WallLine],
+    keep: &[bool],
+    out: &mut Vec<[f64; 2]>,
+    scratch: &mut FitScratch,
+) {
+    const PRIOR: f64 = 0.01;
+    let n = topo.nodes.len();
+    // Normal equations per node: [a11 a12 a22 b1 b2].
+    let acc = &mut scratch.normals;
+    acc.clear();
+    acc.resize(n, [0f64; 5]);
+    for (i, wall) in topo.walls.iter().enumerate() {
+        if !keep[i] || !wall.alive {
+            continue;
+        }
+        let l = &lines[i];
+        let (nx, ny) = (-(l.uy as f64), l.ux as f64);
+        let c = nx * l.cx as f64 + ny * l.cy as f64;
+        for v in [wall.a, wall.b] {
+            let a = &mut acc[v as usize];
+            a[0] += nx * nx;
+            a[1] += nx * ny;
+            a[2] += ny * ny;
+            a[3] += nx * c;
+            a[4] += ny * c;
+        }
+    }
+    out.clear();
+    for (i, a) in acc.iter().enumerate() {
+        let (x0, y0) = (topo.nodes[i].x as f64, topo.nodes[i].y as f64);
+        let (a11, a12, a22) = (a[0] + PRIOR, a[1], a[2] + PRIOR);
+        let (b1, b2) = (a[3] + PRIOR * x0, a[4] + PRIOR * y0);
+        let det = a11 * a22 - a12 * a12;
+        out.push([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det]);
+    }
+}

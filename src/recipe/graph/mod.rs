@@ -1,0 +1,407 @@
+//! The `graph` recipe (the default): from the grey frame to a planar wall/node graph with
+//! sub-pixel nodes. This module owns the recipe's parameters (`[recipe.graph]`) and the
+//! detector that runs the stages with reused buffers:
+//!
+//! 1. [`ridge`]: automatic polarity, ridge response, threshold (survives uneven light, glare,
+//!    and ignores the wide wall faces and the faint bottom-edge lattice of a tall block);
+//!    [`border`] extends the response into the band along the frame's edges, [`level`]
+//!    raises dim regions toward the frame's typical wall strength before the threshold;
+//! 2. [`thin`]: hole filling, speck removal; then Guo–Hall thinning
+//!    ([`crate::recipe::vision::thinning`]), all on bit-packed rows;
+//! 3. [`skel`]: skeleton graph with junction clusters, spur pruning, corner splitting;
+//! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
+//!    least-squares intersection of its walls.
+//!
+//! When the walls found say that the cells are much smaller or larger than the configured
+//! ridge distance suits, the frame is detected once more with a distance that does.
+
+pub mod border;
+pub mod fit;
+pub mod level;
+pub mod ridge;
+pub mod skel;
+pub mod thin;
+
+use crate::recipe::detection::{Detection, Edge, Node, Segment};
+use crate::recipe::vision::binary::BitImage;
+use crate::recipe::vision::thinning::{self, Thinning};
+use crate::recipe::{Detect, Trace};
+use crate::validate::{check_range, Invalid};
+use image::GrayImage;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Parameters of the `graph` recipe (`[recipe.graph]` in the config). Lengths that depend on
+/// the wall thickness are given as multiples of the thickness measured in each frame (the
+/// foreground area over the skeleton length), so they follow the camera's scale by themselves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphParams {
+    /// Distance in pixels at which a wall pixel must stand above both of its sides: more than
+    /// half the thickest (glued) wall, less than half the smallest cell.
+    pub ridge_radius_px: u32,
+    /// Multiplies the automatic (Otsu) threshold of the ridge response.
+    pub threshold_scale: f64,
+    /// Lowest ridge height, in grey levels, that counts as a wall.
+    pub min_contrast: f64,
+    /// The ridge threshold is at least this many times the frame's noise level (estimated from
+    /// neighbouring pixel differences), so sensor noise alone never makes walls.
+    pub noise_factor: f64,
+    /// Holes in the binarised walls smaller than this many pixels are filled.
+    pub max_hole_px: u32,
+    /// Holes of any length whose mean width is at most this many pixels are filled (the dark
+    /// seam between the two foils of a glued double wall).
+    pub max_seam_width_px: f64,
+    /// Wall pieces smaller than this many pixels are removed before thinning.
+    pub min_blob_px: u32,
+    /// Spurs (a free end on a junction) shorter than this many wall thicknesses are pruned.
+    pub spur_len: f64,
+    /// Junctions closer than this many wall thicknesses are one node.
+    pub merge_len: f64,
+    /// A chain bends into a new wall where it leaves its chord by more than this many wall
+    /// thicknesses.
+    pub corner_tol: f64,
+    /// Free wall ends facing another node across a gap of at most this many thicknesses are
+    /// joined to it (walls broken near a junction or in glare).
+    pub gap_len: f64,
+    /// Fitted walls whose ridge points scatter more than this many pixels (RMS) from their
+    /// line are rejected.
+    pub max_residual_px: f64,
+}
+
+impl Default for GraphParams {
+    fn default() -> Self {
+        GraphParams {
+            ridge_radius_px: 5,
+            threshold_scale: 0.6,
+            min_contrast: 12.0,
+            noise_factor: 5.0,
+            max_hole_px: 60,
+            max_seam_width_px: 2.5,
+            min_blob_px: 30,
+            spur_len: 2.5,
+            merge_len: 1.5,
+            corner_tol: 0.6,
+            gap_len: 3.0,
+            max_residual_px: 1.0,
+        }
+    }
+}
+
+impl GraphParams {
+    pub fn validate(&self) -> Result<(), Invalid> {
+        check_range("ridge_radius_px", self.ridge_radius_px, 1, 20)?;
+        check_range("threshold_scale", self.threshold_scale, 0.1, 10.0)?;
+        check_range("min_contrast", self.min_contrast, 0.0, 255.0)?;
+        check_range("noise_factor", self.noise_factor, 0.0, 100.0)?;
+        check_range("max_hole_px", self.max_hole_px, 0, 100_000)?;
+        check_range("max_seam_width_px", self.max_seam_width_px, 0.0, 20.0)?;
+        check_range("min_blob_px", self.min_blob_px, 0, 100_000)?;
+        check_range("spur_len", self.spur_len, 0.0, 50.0)?;
+        check_range("merge_len", self.merge_len, 0.0, 50.0)?;
+        check_range("corner_tol", self.corner_tol, 0.05, 20.0)?;
+        check_range("gap_len", self.gap_len, 0.0, 50.0)?;
+        check_range("max_residual_px", self.max_residual_px, 0.05, 20.0)?;
+        Ok(())
+    }
+}
+
+/// The `graph` recipe with its scratch buffers, reused from frame to frame.
+pub struct GraphDetector {
+    params: GraphParams,
+    level_scratch: level::LevelScratch,
+    smooth_tmp: Vec<u16>,
+    smoothed: Vec<u8>,
+    vote_rows: Vec<u8>,
+    response: Vec<u8>,
+    lengths: Vec<f64>,
+    binary: BitImage,
+    components: thin::Components,
+    thinning: Thinning,
+    topo: skel::Topology,
+    lines: Vec<fit::WallLine>,
+    keep: Vec<bool>,
+    fit_scratch: fit::FitScratch,
+    positions: Vec<[f64; 2]>,
+    degree: Vec<u32>,
+    ids: Vec<u32>,
+}
+
+impl GraphDetector {
+    pub fn new(params: &GraphParams) -> GraphDetector {
+        GraphDetector {
+            params: params.clone(),
+            level_scratch: level::LevelScratch::default(),
+            smooth_tmp: Vec::new(),
+            smoothed: Vec::new(),
+            vote_rows: Vec::new(),
+            response: Vec::new(),
+            lengths: Vec::new(),
+            binary: BitImage::default(),
+            components: thin::Components::new(),
+            thinning: Thinning::new(),
+            topo: skel::Topology::default(),
+            lines: Vec::new(),
+            keep: Vec::new(),
+            fit_scratch: fit::FitScratch::default(),
+            positions: Vec::new(),
+            degree: Vec::new(),
+            ids: Vec::new(),
+        }
+    }
+}
+
+/// The ridge distance that suits the cells of a detection, from the median length of its
+/// walls, or `None` when the configured one does. The ridge test must reach past the
+/// thickest wall (a glued double wall whose two foils show apart) yet stay inside the
+/// smallest cell: cells of about 15 px (walls under 14 px long) want 4 px, cells of 70 px
+/// and more (walls over 40 px) want 6 px and, from walls of ~72 px on, a pixel more per
+/// 11 px of wall; between, the configured distance stands.
+fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) -> Option<u32> {
+    lengths.clear();
+    lengths.extend(
+        det.segments
+            .iter()
+            .map(|s| (s.x2 - s.x1).hypot(s.y2 - s.y1)),
+    );
+    if lengths.len() < 20 {
+        return None;
+    }
+    let mid = lengths.len() / 2;
+    let median = *lengths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    let wanted = if median < 14.0 {
+        // 4 rather than 3: a 2 px wall blurred by the optics spreads over ~5 px, and 3 px
+        // does not reach past it (dev small_cells under a 1.5 px blur: F1 0.67 at 3, 0.996 at 4).
+        configured.min(4)
+    } else if median > 40.0 {
+        // The thickest walls grow with the cells: 6 px holds the glued walls of cells up to
+        // ~120 px (walls of ~70 px), and the reach grows by one per 11 px of wall beyond.
+        configured.max(((median / 11.0).round() as u32).clamp(6, 20))
+    } else {
+        configured
+    };
+    (wanted != configured).then_some(wanted)
+}
+
+impl Detect for GraphDetector {
+    /// Detects with the configured ridge distance and, when the cells found say that another
+    /// one suits them (see `radius_for_cells`), once more with that one; a camera whose config
+    /// already holds the right distance (as `tune` writes it) pays for one pass only.
+    fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection {
+        let started = Instant::now();
+        let configured = self.params.ridge_radius_px;
+        let det = self.detect_with_radius(gray, trace, configured);
+        match radius_for_cells(&det, configured, &mut self.lengths) {
+            Some(radius) => {
+                trace.images.clear();
+                trace.timings_ms.clear();
+                trace.time("first_pass", started);
+                self.detect_with_radius(gray, trace, radius)
+            }
+            None => det,
+        }
+    }
+}
+
+impl GraphDetector {
+    fn detect_with_radius(
+        &mut self,
+        gray: &GrayImage,
+        trace: &mut Trace,
+        radius: u32,
+    ) -> Detection {
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
+        let mut det = Detection {
+            width: gray.width(),
+            height: gray.height(),
+            ..Detection::default()
+        };
+        let p = &self.params;
+        let d = radius as usize;
+        if w < 2 * d + 3 || h < 2 * d + 3 {
+            return det;
+        }
+        let started = Instant::now();
+        ridge::smooth(
+            gray.as_raw(),
+            w,
+            h,
+            &mut self.smooth_tmp,
+            &mut self.smoothed,
+        );
+        let bright = ridge::walls_are_bright(&self.smoothed, w, h, d, &mut self.vote_rows);
+        ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
+        border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
+        // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
+        let noise = ridge::noise_sigma(&self.smoothed, w, h);
+        let floor = p.min_contrast.max(p.noise_factor * noise).min(255.0) as u8;
+        level::raise_weak_regions(&mut self.response, w, h, floor, &mut self.level_scratch);
+        let otsu = ridge::otsu_nonzero(&self.response) as f64;
+        let level = ((otsu * p.threshold_scale).min(255.0) as u8).max(floor);
+        ridge::threshold_bits(&self.response, w, h, level, &mut self.binary);
+        thin::clear_frame(&mut self.binary);
+        trace.time("binarise", started);
+        trace.image("binary", || self.binary.to_gray());
+
+        let started = Instant::now();
+        let (bin, components) = (&mut self.binary, &mut self.components);
+        let seam = p.max_seam_width_px as f32;
+        thin::flip_components(bin, false, p.max_hole_px as usize, seam, components);
+        thin::flip_small_components(bin, true, p.min_blob_px as usize, components);
+        let foreground = bin.count_ones();
+        thinning::thin_in_place(bin, &mut self.thinning);
+        let skeleton = bin.count_ones();
+        trace.time("thin", started);
+        trace.image("skeleton", || self.binary.to_gray());
+
+        // Wall thickness of this frame: area over length of the wall pixels.
+        let thickness = if skeleton > 0 {
+            (foreground as f64 / skeleton as f64).clamp(1.0, 20.0)
+        } else {
+            1.0
+        } as f32;
+        let started = Instant::now();
+        let simplify = skel::Simplify {
+            spur_len: p.spur_len as f32 * thickness + 2.0,
+            merge_len: p.merge_len as f32 * thickness + 1.0,
+            corner_tol: (p.corner_tol as f32 * thickness).max(1.5),
+            gap_len: p.gap_len as f32 * thickness + 2.0,
+        };
+        self.topo.build(&self.binary, &simplify);
+        trace.time("graph", started);
+
+        let started = Instant::now();
+        let fit_params = fit::FitParams {
+            trim: thickness + 1.0,
+            half_width: 0.9 * thickness + 1.2,
+            min_contrast: p.min_contrast as f32,
+            // A seam is narrower than a foil; where cells are large enough to resolve it,
+            // it scales with the walls.
+            max_seam: ((0.8 * thickness) as usize).max(2),
+        };
+        fit::fit_walls(
+            gray,
+            bright,
+            &self.topo,
+            &fit_params,
+            &mut self.lines,
+            &mut self.fit_scratch,
+        );
+        self.keep.clear();
+        let max_residual = p.max_residual_px as f32;
+        self.keep.extend(
+            self.lines
+                .iter()
+                .zip(&self.topo.walls)
+                .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
+        );
+        fit::place_nodes(
+            &self.topo,
+            &self.lines,
+            &self.keep,
+            &mut self.positions,
+            &mut self.fit_scratch,
+        );
+        trace.time("fit", started);
+
+        // Output: nodes with at least one accepted wall, renumbered densely.
+        self.degree.clear();
+        self.degree.resize(self.topo.nodes.len(), 0);
+        for (wall, &k) in self.topo.walls.iter().zip(&self.keep) {
+            if k {
+                self.degree[wall.a as usize] += 1;
+                self.degree[wall.b as usize] += 1;
+            }
+        }
+        self.ids.clear();
+        self.ids.resize(self.topo.nodes.len(), u32::MAX);
+        // The result leaves with the frame, so it is allocated once per frame at its size.
+        let walls = self.keep.iter().filter(|&&k| k).count();
+        det.nodes
+            .reserve_exact(self.degree.iter().filter(|&&d| d > 0).count());
+        det.edges.reserve_exact(walls);
+        det.segments.reserve_exact(walls);
+        for (i, &deg) in self.degree.iter().enumerate() {
+            if deg > 0 {
+                let [x, y] = self.positions[i];
+                self.ids[i] = det.nodes.len() as u32;
+                det.nodes.push(Node {
+                    id: det.nodes.len() as u32,
+                    x,
+                    y,
+                    degree: deg.min(255) as u8,
+                });
+            }
+        }
+        for (wall, &k) in self.topo.walls.iter().zip(&self.keep) {
+            if k {
+                let (a, b) = (self.ids[wall.a as usize], self.ids[wall.b as usize]);
+                det.edges.push(Edge { a, b });
+                let (pa, pb) = (det.nodes[a as usize], det.nodes[b as usize]);
+                det.segments.push(Segment {
+                    x1: pa.x,
+                    y1: pa.y,
+                    x2: pb.x,
+                    y2: pb.y,
+                });
+            }
+        }
+        trace.image("walls", || {
+            let mut img = GrayImage::new(w as u32, h as u32);
+            for s in &det.segments {
+                imageproc::drawing::draw_line_segment_mut(
+                    &mut img,
+                    (s.x1 as f32, s.y1 as f32),
+                    (s.x2 as f32, s.y2 as f32),
+                    image::Luma([255]),
+                );
+            }
+            img
+        });
+        det
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walls_of_length(n: usize, length: f64) -> Detection {
+        Detection {
+            segments: (0..n)
+                .map(|i| Segment {
+                    x1: 0.0,
+                    y1: i as f64,
+                    x2: length,
+                    y2: i as f64,
+                })
+                .collect(),
+            ..Detection::default()
+        }
+    }
+
+    #[test]
+    fn ridge_distance_follows_the_cell_size() {
+        let mut scratch = Vec::new();
+        // (walls, their length, configured distance, wanted distance)
+        let cases = [
+            // Small cells want a shorter reach, large ones a longer; ordinary ones keep the
+            // config.
+            (30, 9.0, 5, Some(4)),
+            (30, 25.0, 5, None),
+            (30, 60.0, 5, Some(6)),
+            (30, 88.0, 5, Some(8)),
+            // A config that already suits the cells is kept, and so is one for too few walls.
+            (30, 9.0, 3, None),
+            (30, 60.0, 7, None),
+            (5, 60.0, 5, None),
+        ];
+        for (n, length, configured, wanted) in cases {
+            assert_eq!(
+                radius_for_cells(&walls_of_length(n, length), configured, &mut scratch),
+                wanted,
+                "{n} walls of {length} px, configured {configured}"
+            );
+        }
+    }
+}

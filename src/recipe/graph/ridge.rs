@@ -1,0 +1,413 @@
+//! Binarisation of the `graph` recipe: automatic polarity, the ridge response (how much a pixel
+//! stands above both of its neighbours at a fixed distance across a wall) and its threshold.
+//!
+//! A ridge test rather than a grey-level threshold because walls are thin lines: uneven light
+//! and glare shift both sides of a wall together and cancel, while the wide grey wall faces and
+//! the faint bottom-edge lattice of a tall block are not brighter than *both* sides.
+
+use crate::recipe::vision::binary::BitImage;
+
+/// Smooths `src` into `out` with a separable [1 2 1]/4 kernel (edges replicated), so the ridge
+/// test and the polarity vote are not driven by single noisy pixels or JPEG blocks. `tmp`
+/// holds one row of vertical sums.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::smooth;
+/// let img = gray_image!(0, 0, 0; 0, 160, 0; 0, 0, 0);
+/// let mut out = Vec::new();
+/// smooth(img.as_raw(), 3, 3, &mut Vec::new(), &mut out);
+/// assert_eq!(out, vec![10, 20, 10, 20, 40, 20, 10, 20, 10]);
+/// ```
+pub fn smooth(src: &[u8], width: usize, height: usize, tmp: &mut Vec<u16>, out: &mut Vec<u8>) {
+    out.clear();
+    out.resize(width * height, 0);
+    if width == 0 || height == 0 {
+        return;
+    }
+    tmp.clear();
+    tmp.resize(width, 0);
+    let row = |y: usize| &src[y * width..(y + 1) * width];
+    for (y, dst) in out.chunks_exact_mut(width).enumerate() {
+        let (up, mid, down) = (
+            row(y.saturating_sub(1)),
+            row(y),
+            row((y + 1).min(height - 1)),
+        );
+        // Vertical first, on whole rows, so the loop is plain element-wise arithmetic.
+        for (((t, &u), &m), &d) in tmp.iter_mut().zip(up).zip(mid).zip(down) {
+            *t = u as u16 + 2 * m as u16 + d as u16;
+        }
+        let t = &tmp[..];
+        let round = |l: u16, c: u16, r: u16| ((l + 2 * c + r + 8) >> 4) as u8;
+        if width == 1 {
+            dst[0] = round(t[0], t[0], t[0]);
+            continue;
+        }
+        dst[0] = round(t[0], t[0], t[1]);
+        dst[width - 1] = round(t[width - 2], t[width - 1], t[width - 1]);
+        for (((o, &l), &c), &r) in dst[1..width - 1]
+            .iter_mut()
+            .zip(&t[..width - 2])
+            .zip(&t[1..width - 1])
+            .zip(&t[2..])
+        {
+            *o = round(l, c, r);
+        }
+    }
+}
+
+/// The ridge response of row `y` for the pixels `d..width - d` into `out` (as long as that
+/// span), both neighbours at distance `d` along each of the four directions (horizontal,
+/// vertical, both diagonals). Needs `d <= y < height - d`.
+#[inline]
+fn ridge_row(src: &[u8], width: usize, y: usize, d: usize, bright: bool, out: &mut [u8]) {
+    let n = width - 2 * d;
+    let row = |r: usize, x0: usize| &src[r * width + x0..r * width + x0 + n];
+    let (up_l, up_c, up_r) = (row(y - d, 0), row(y - d, d), row(y - d, 2 * d));
+    let (mid_l, c, mid_r) = (row(y, 0), row(y, d), row(y, 2 * d));
+    let (dn_l, dn_c, dn_r) = (row(y + d, 0), row(y + d, d), row(y + d, 2 * d));
+    let out = &mut out[..n];
+    // Pairs across the centre: W–E, N–S, NW–SE, SW–NE. With u8 saturating arithmetic
+    // min(c - a, c - b) clamped at zero is c - max(a, b), saturated.
+    for i in 0..n {
+        let pairs = [
+            (mid_l[i], mid_r[i]),
+            (up_c[i], dn_c[i]),
+            (up_l[i], dn_r[i]),
+            (dn_l[i], up_r[i]),
+        ];
+        let mut best = 0u8;
+        for (a, b) in pairs {
+            let r = if bright {
+                c[i].saturating_sub(a.max(b))
+            } else {
+                a.min(b).saturating_sub(c[i])
+            };
+            best = best.max(r);
+        }
+        out[i] = best;
+    }
+}
+
+/// Ridge response at distance `d`: for each pixel the largest, over four directions, of
+/// `min(v(p) - v(p - d·u), v(p) - v(p + d·u))`, clamped at zero, where `v` is the grey value
+/// (bright walls) or its inverse (dark walls). Pixels closer than `d` to the border get zero.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::ridge_response;
+/// let img = gray_image!(
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10);
+/// let mut out = Vec::new();
+/// ridge_response(img.as_raw(), 5, 5, 2, true, &mut out);
+/// assert_eq!(out[2 * 5 + 2], 80); // the wall's centre
+/// assert_eq!(out[2 * 5 + 1], 0); // beside it
+/// ```
+pub fn ridge_response(
+    src: &[u8],
+    width: usize,
+    height: usize,
+    d: usize,
+    bright: bool,
+    out: &mut Vec<u8>,
+) {
+    out.clear();
+    out.resize(width * height, 0);
+    if width <= 2 * d || height <= 2 * d {
+        return;
+    }
+    for y in d..height - d {
+        ridge_row(src, width, y, d, bright, &mut out[y * width + d..]);
+    }
+}
+
+/// Decides the polarity: `true` when walls are brighter than their surroundings. Votes with
+/// the strong tail of the ridge response of both polarities on every eighth row: cell
+/// interiors are wide plateaus and give no response in either polarity, walls give a strong one
+/// only in theirs. `scratch` holds one row of each polarity's response.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::walls_are_bright;
+/// let bright = gray_image!(
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10;
+///     10, 10, 90, 10, 10);
+/// assert!(walls_are_bright(bright.as_raw(), 5, 3, 1, &mut Vec::new()));
+/// let dark = gray_image!(
+///     90, 90, 10, 90, 90;
+///     90, 90, 10, 90, 90;
+///     90, 90, 10, 90, 90);
+/// assert!(!walls_are_bright(dark.as_raw(), 5, 3, 1, &mut Vec::new()));
+/// ```
+pub fn walls_are_bright(
+    src: &[u8],
+    width: usize,
+    height: usize,
+    d: usize,
+    scratch: &mut Vec<u8>,
+) -> bool {
+    let mut hist = [[0u32; 256]; 2];
+    if width <= 2 * d || height <= 2 * d {
+        return true;
+    }
+    let n = width - 2 * d;
+    scratch.clear();
+    scratch.resize(2 * n, 0);
+    let (bright_row, dark_row) = scratch.split_at_mut(n);
+    for y in (d..height - d).step_by(8) {
+        ridge_row(src, width, y, d, true, bright_row);
+        ridge_row(src, width, y, d, false, dark_row);
+        for (&b, &k) in bright_row.iter().zip(dark_row.iter()) {
+            hist[0][b as usize] += 1;
+            hist[1][k as usize] += 1;
+        }
+    }
+    tail_mean(&hist[0], 0.05) >= tail_mean(&hist[1], 0.05)
+}
+
+/// Packs `response >= level` into `out` (resized to `width`×`height`), 64 pixels per word.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::threshold_bits;
+/// use honeycombd::recipe::vision::binary::BitImage;
+/// let response = gray_image!(0, 30, 12; 11, 0, 200);
+/// let mut out = BitImage::default();
+/// threshold_bits(response.as_raw(), 3, 2, 12, &mut out);
+/// assert_eq!(out.to_gray(), gray_image!(0, 255, 255; 0, 0, 255));
+/// ```
+pub fn threshold_bits(response: &[u8], width: usize, height: usize, level: u8, out: &mut BitImage) {
+    out.resize(width as u32, height as u32);
+    if width == 0 {
+        return;
+    }
+    for (y, src) in response.chunks_exact(width).take(height).enumerate() {
+        for (word, chunk) in out.row_mut(y as u32).iter_mut().zip(src.chunks(64)) {
+            *word = pack_at_least(chunk, level);
+        }
+    }
+}
+
+/// Bit i set where `chunk[i] >= level` (at most 64 values).
+#[inline]
+fn pack_at_least(chunk: &[u8], level: u8) -> u64 {
+    let mut flags = [0u8; 64];
+    for (f, &v) in flags.iter_mut().zip(chunk) {
+        *f = (v >= level) as u8;
+    }
+    let mut word = 0u64;
+    for (k, group) in flags.chunks_exact(8).enumerate() {
+        let bytes = u64::from_le_bytes(group.try_into().expect("8 bytes"));
+        // Each byte is 0 or 1; the multiplication gathers byte i into bit 56 + i.
+        let bits = bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56;
+        word |= bits << (8 * k);
+    }
+    word
+}
+
+/// Mean of the top `share` of a histogram's samples.
+fn tail_mean(hist: &[u32; 256], share: f64) -> f64 {
+    let total: u64 = hist.iter().map(|&c| c as u64).sum();
+    let want = ((total as f64 * share).ceil() as u64).max(1);
+    let (mut taken, mut sum) = (0u64, 0f64);
+    for v in (0..256).rev() {
+        let take = (hist[v] as u64).min(want - taken);
+        taken += take;
+        sum += take as f64 * v as f64;
+        if taken == want {
+            break;
+        }
+    }
+    sum / want as f64
+}
+
+/// Otsu's threshold of the non-zero part of a response histogram: the level that best splits
+/// wall responses from noise responses.
+pub fn otsu_nonzero(values: &[u8]) -> u8 {
+    // Four histograms so that runs of equal values do not serialise on one counter.
+    let mut parts = [[0u32; 256]; 4];
+    let mut quads = values.chunks_exact(4);
+    for q in &mut quads {
+        for (part, &v) in parts.iter_mut().zip(q) {
+            part[v as usize] += 1;
+        }
+    }
+    for &v in quads.remainder() {
+        parts[0][v as usize] += 1;
+    }
+    let mut hist = [0u64; 256];
+    for (v, count) in hist.iter_mut().enumerate() {
+        *count = parts.iter().map(|p| p[v] as u64).sum();
+    }
+    hist[0] = 0;
+    let total: u64 = hist.iter().sum();
+    if total == 0 {
+        return 255;
+    }
+    let sum_all: f64 = hist
+        .iter()
+        .enumerate()
+        .map(|(v, &c)| v as f64 * c as f64)
+        .sum();
+    let (mut w0, mut sum0, mut best, mut best_t) = (0f64, 0f64, -1f64, 1u8);
+    for (t, &count) in hist.iter().enumerate().take(255).skip(1) {
+        w0 += count as f64;
+        sum0 += t as f64 * count as f64;
+        let w1 = total as f64 - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let m0 = sum0 / w0;
+        let m1 = (sum_all - sum0) / w1;
+        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
+        if between > best {
+            best = between;
+            best_t = (t + 1) as u8;
+        }
+    }
+    best_t
+}
+
+/// Robust noise level of an image: the standard deviation that the median absolute difference
+/// of horizontally adjacent pixels implies (walls' edges are a minority and do not move the
+/// median). Sampled on every fourth row.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::noise_sigma;
+/// let flat = gray_image!(7, 7, 7; 7, 7, 7);
+/// assert_eq!(noise_sigma(flat.as_raw(), 3, 2), 0.0);
+/// ```
+pub fn noise_sigma(src: &[u8], width: usize, height: usize) -> f64 {
+    // Two histograms, for even and odd pixels, so that equal differences in a row do not
+    // serialise on one counter.
+    let mut parts = [[0u32; 256]; 2];
+    for y in (0..height).step_by(4) {
+        let row = &src[y * width..(y + 1) * width];
+        for (k, pair) in row.windows(2).enumerate() {
+            parts[k & 1][pair[0].abs_diff(pair[1]) as usize] += 1;
+        }
+    }
+    let mut hist = [0u64; 256];
+    for (v, count) in hist.iter_mut().enumerate() {
+        *count = parts[0][v] as u64 + parts[1][v] as u64;
+    }
+    let total: u64 = hist.iter().sum();
+    let (mut seen, mut median) = (0u64, 0usize);
+    for (v, &c) in hist.iter().enumerate() {
+        seen += c;
+        if 2 * seen >= total {
+            median = v;
+            break;
+        }
+    }
+    1.4826 * median as f64 / std::f64::consts::SQRT_2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A noisy image with bright and dark lines, different on every row and column.
+    fn test_image(width: usize, height: usize) -> Vec<u8> {
+        let mut state = 12345u32;
+        (0..width * height)
+            .map(|i| {
+                state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                let (x, y) = (i % width, i / width);
+                let line = if x % 17 == 3 || y % 13 == 5 { 120 } else { 0 };
+                let dark = if (x + y) % 23 == 0 { 0 } else { 60 };
+                ((state >> 16) % 40) as u8 + line + dark
+            })
+            .collect()
+    }
+
+    #[test]
+    fn smooth_matches_the_kernel_with_replicated_edges() {
+        let (w, h) = (70, 9);
+        let src = test_image(w, h);
+        let mut out = Vec::new();
+        smooth(&src, w, h, &mut Vec::new(), &mut out);
+        let at = |x: isize, y: isize| {
+            let (x, y) = (x.clamp(0, w as isize - 1), y.clamp(0, h as isize - 1));
+            src[y as usize * w + x as usize] as u32
+        };
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let mut sum = 0;
+                for (dy, ky) in [(-1, 1), (0, 2), (1, 1)] {
+                    for (dx, kx) in [(-1, 1), (0, 2), (1, 1)] {
+                        sum += ky * kx * at(x + dx, y + dy);
+                    }
+                }
+                assert_eq!(out[y as usize * w + x as usize] as u32, (sum + 8) >> 4);
+            }
+        }
+    }
+
+    #[test]
+    fn ridge_response_matches_its_definition_in_both_polarities() {
+        let (w, h, d) = (75, 20, 3);
+        let src = test_image(w, h);
+        for bright in [true, false] {
+            let mut out = Vec::new();
+            ridge_response(&src, w, h, d, bright, &mut out);
+            for y in 0..h {
+                for x in 0..w {
+                    let mut want = 0i32;
+                    if (d..w - d).contains(&x) && (d..h - d).contains(&y) {
+                        let v = |x: usize, y: usize| {
+                            let g = src[y * w + x] as i32;
+                            if bright {
+                                g
+                            } else {
+                                -g
+                            }
+                        };
+                        for (dx, dy) in [(1isize, 0isize), (0, 1), (1, 1), (1, -1)] {
+                            let a = v(
+                                (x as isize - dx * d as isize) as usize,
+                                (y as isize - dy * d as isize) as usize,
+                            );
+                            let b = v(
+                                (x as isize + dx * d as isize) as usize,
+                                (y as isize + dy * d as isize) as usize,
+                            );
+                            want = want.max((v(x, y) - a).min(v(x, y) - b));
+                        }
+                    }
+                    assert_eq!(out[y * w + x] as i32, want, "({x},{y}) bright {bright}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn threshold_bits_packs_every_pixel_across_words() {
+        let (w, h) = (130, 3);
+        let src = test_image(w, h);
+        let mut bits = BitImage::default();
+        threshold_bits(&src, w, h, 100, &mut bits);
+        for y in 0..h {
+            for x in 0..w {
+                assert_eq!(bits.get(x as u32, y as u32), src[y * w + x] >= 100);
+            }
+            assert_eq!(bits.row(y as u32)[2] & !bits.last_word_mask(), 0);
+        }
+    }
+
+    #[test]
+    fn otsu_splits_two_clusters() {
+        let mut values = vec![0u8; 1000];
+        values.extend(std::iter::repeat_n(10u8, 301));
+        values.extend(std::iter::repeat_n(80u8, 103));
+        let t = otsu_nonzero(&values);
+        assert!(t > 10 && t <= 80, "{t}");
+    }
+}

@@ -1,0 +1,58 @@
+//! The JSON-lines sink: one object per result, to stdout or a file.
+
+use crate::recipe::detection::Detection;
+use crate::sink::{FrameResult, Sink};
+use serde::Serialize;
+use std::io::Write;
+
+/// One JSON line: the `detect` schema plus the frame's sequence number and capture time.
+#[derive(Serialize)]
+struct JsonLine<'a> {
+    seq: u64,
+    timestamp_us: u64,
+    #[serde(flatten)]
+    detection: &'a Detection,
+}
+
+/// Writes one JSON object per result and flushes it, so a reader (or a crash) never sees
+/// half a line and the last result is out before the process exits.
+pub struct JsonSink {
+    out: Box<dyn Write + Send>,
+    target: String,
+}
+
+impl JsonSink {
+    /// `-` is stdout; anything else is a file, created or truncated.
+    pub fn open(target: &str) -> anyhow::Result<JsonSink> {
+        let out: Box<dyn Write + Send> = if target == "-" {
+            Box::new(std::io::stdout())
+        } else {
+            let file = std::fs::File::create(target)
+                .map_err(|e| crate::input_error(format!("{target}: cannot create: {e}")))?;
+            Box::new(std::io::BufWriter::new(file))
+        };
+        Ok(JsonSink {
+            out,
+            target: target.to_string(),
+        })
+    }
+}
+
+impl Sink for JsonSink {
+    fn accept(&mut self, result: &FrameResult) -> anyhow::Result<()> {
+        let line = JsonLine {
+            seq: result.seq,
+            timestamp_us: result.timestamp_us,
+            detection: &result.detection,
+        };
+        serde_json::to_writer(&mut self.out, &line)?;
+        self.out.write_all(b"\n")?;
+        self.out
+            .flush()
+            .map_err(|e| anyhow::anyhow!("{}: write failed: {e}", self.target))
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        Ok(self.out.flush()?)
+    }
+}
