@@ -8,6 +8,8 @@ pub mod detection;
 pub mod graph;
 pub mod vision;
 
+pub use detection::{Detect, Trace};
+
 use crate::recipe::detection::{Detection, Segment};
 use crate::recipe::vision::binary::BitImage;
 use crate::recipe::vision::hough::{Hough, HoughParams};
@@ -360,56 +362,6 @@ fn chain_kind(stages: &[Stage], mut kind: Kind, prefix: &str) -> Result<Kind, In
         };
     }
     Ok(kind)
-}
-
-/// What a recipe run records besides its result, for `detect --stages` and `--timings`.
-/// Collecting images costs time, so a recipe asks [`Trace::wants_images`] first.
-#[derive(Debug, Default)]
-pub struct Trace {
-    /// Collect stage images (only when a user asked for them).
-    pub collect_images: bool,
-    /// Collect stage times. Off in the daemon: naming each stage would allocate per frame.
-    pub collect_timings: bool,
-    /// Stage images in the order they were made, with a file-name-safe stage name.
-    pub images: Vec<(String, GrayImage)>,
-    /// Milliseconds per stage, in order, excluding image decoding.
-    pub timings_ms: Vec<(String, f64)>,
-}
-
-impl Trace {
-    /// A trace that records only timings.
-    pub fn timings_only() -> Trace {
-        Trace {
-            collect_timings: true,
-            ..Trace::default()
-        }
-    }
-
-    pub fn wants_images(&self) -> bool {
-        self.collect_images
-    }
-
-    /// Records a stage image; `make` runs only when images are wanted.
-    pub fn image(&mut self, stage: &str, make: impl FnOnce() -> GrayImage) {
-        if self.collect_images {
-            self.images.push((stage.to_string(), make()));
-        }
-    }
-
-    /// Records how long a stage took.
-    pub fn time(&mut self, stage: &str, started: std::time::Instant) {
-        if !self.collect_timings {
-            return;
-        }
-        self.timings_ms
-            .push((stage.to_string(), started.elapsed().as_secs_f64() * 1e3));
-    }
-}
-
-/// A recipe instance with its own scratch buffers: one per worker thread, reused across frames
-/// so the steady state allocates nothing.
-pub trait Detect: Send {
-    fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection;
 }
 
 /// Builds the detector for the recipe `name` (or the config's `recipe.name`).

@@ -22,10 +22,9 @@ pub mod ridge;
 pub mod skel;
 pub mod thin;
 
-use crate::recipe::detection::{Detection, Edge, Node, Segment};
+use crate::recipe::detection::{Detect, Detection, Edge, Node, Segment, Trace};
 use crate::recipe::vision::binary::BitImage;
 use crate::recipe::vision::thinning::{self, Thinning};
-use crate::recipe::{Detect, Trace};
 use crate::validate::{check_range, Invalid};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
