@@ -3,7 +3,7 @@
 
 grayscale -> static threshold -> three branches {skeleton; dilate 5x5 -> erode 3x3 ->
 skeleton; dilate 5x5 -> erode 3x3 twice -> skeleton} -> bitwise OR -> HoughLinesP, on one
-thread, with the same parameters as honeycombd's `[recipe.paper]` defaults (src/recipe.rs;
+thread, with the same parameters as honeycombd's `[recipe.paper]` defaults (src/recipe/mod.rs;
 tests/eval.rs checks that the values below still match them). Stage names are those of
 honeycombd's trace, so the comparison pairs stage with stage.
 
@@ -25,8 +25,8 @@ import time
 import cv2
 import numpy as np
 
-# Mirrors `PaperParams::default()` in src/recipe.rs and `HoughParams::default()` in
-# src/vision/hough.rs.
+# Mirrors `PaperParams::default()` in src/recipe/mod.rs and `HoughParams::default()` in
+# src/recipe/vision/hough.rs.
 LEVEL = 110
 # "bright": walls brighter than LEVEL are foreground (THRESH_BINARY); else THRESH_BINARY_INV.
 POLARITY = "bright"
