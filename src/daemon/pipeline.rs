@@ -115,10 +115,7 @@ enum Outcome {
     Done {
         order: u64,
         result: FrameResult,
-        entered: Instant,
-        queue_wait_ms: f64,
-        decode_ms: f64,
-        detect_ms: f64,
+        timing: Timing,
     },
     /// No result will come for this order number; `bad` (the frame's seq and why) says it
     /// was rejected, otherwise it was dropped.
@@ -126,6 +123,22 @@ enum Outcome {
         order: u64,
         bad: Option<(u64, String)>,
     },
+}
+
+impl Outcome {
+    fn order(&self) -> u64 {
+        match self {
+            Outcome::Done { order, .. } | Outcome::Gone { order, .. } => *order,
+        }
+    }
+}
+
+/// When a frame entered the pipeline and how long a worker spent on it.
+struct Timing {
+    entered: Instant,
+    queue_wait_ms: f64,
+    decode_ms: f64,
+    detect_ms: f64,
 }
 
 /// Counters the capture thread updates while the ordering thread reads them.
@@ -247,30 +260,21 @@ impl Pipeline {
         let Pipeline {
             config,
             make_detector,
-            mut sinks,
-            mut observer,
+            sinks,
+            observer,
             hooks,
         } = self;
         let workers = config.worker_count();
         let (frame_tx, frame_rx) = bounded::<Queued>(config.queue);
         let (outcome_tx, outcome_rx) = unbounded::<Outcome>();
-        // A fixed set of grey buffers circulates between workers and sinks, and a worker waits
-        // for one before decoding. So a sink that blocks (a full pipe, a slow disk) stalls
-        // the workers, the queue fills and capture drops frames: memory stays bounded.
-        let buffers = 2 * workers + 2;
-        let (pool_tx, pool_rx) = bounded::<GrayImage>(buffers);
-        for _ in 0..buffers {
-            pool_tx.send(GrayImage::new(0, 0))?;
-        }
+        let (pool_tx, pool_rx) = gray_pool(workers)?;
         let shared = Arc::new(Shared::default());
-
-        let mut detectors = Vec::with_capacity(workers);
-        for _ in 0..workers {
-            detectors.push(make_detector()?);
-        }
+        let detectors = (0..workers)
+            .map(|_| make_detector())
+            .collect::<anyhow::Result<Vec<_>>>()?;
 
         let capture = {
-            let (frame_tx, frame_rx, outcome_tx) = (frame_tx, frame_rx.clone(), outcome_tx.clone());
+            let (frame_rx, outcome_tx) = (frame_rx.clone(), outcome_tx.clone());
             let (shared, stop) = (shared.clone(), stop.clone());
             thread::Builder::new()
                 .name("capture".into())
@@ -278,13 +282,57 @@ impl Pipeline {
                     capture_loop(source, frame_tx, frame_rx, outcome_tx, shared, stop, hooks)
                 })?
         };
+        let worker_threads = spawn_workers(
+            detectors,
+            &frame_rx,
+            &outcome_tx,
+            (&pool_tx, &pool_rx),
+            hooks,
+        )?;
+        // Only the threads hold these now, so the outcome channel disconnects when they end.
+        drop((frame_rx, outcome_tx, pool_rx));
 
-        let mut worker_threads = Vec::with_capacity(workers);
-        for (i, mut detector) in detectors.into_iter().enumerate() {
-            let (frame_rx, outcome_tx) = (frame_rx.clone(), outcome_tx.clone());
-            let (pool_tx, pool_rx) = (pool_tx.clone(), pool_rx.clone());
-            worker_threads.push(thread::Builder::new().name(format!("worker-{i}")).spawn(
-                move || {
+        let mut stage = OrderingStage::new(&config, workers, sinks, observer, shared, pool_tx);
+        stage.run(&outcome_rx, &stop);
+
+        let capture_result = capture
+            .join()
+            .map_err(|_| anyhow::anyhow!("capture thread panicked"))?;
+        for w in worker_threads {
+            w.join()
+                .map_err(|_| anyhow::anyhow!("detection worker panicked"))?;
+        }
+        stage.finish(capture_result)
+    }
+}
+
+/// A fixed set of grey buffers circulates between workers and sinks, and a worker waits for
+/// one before decoding. So a sink that blocks (a full pipe, a slow disk) stalls the workers,
+/// the queue fills and capture drops frames: memory stays bounded.
+fn gray_pool(workers: usize) -> anyhow::Result<(Sender<GrayImage>, Receiver<GrayImage>)> {
+    let buffers = 2 * workers + 2;
+    let (pool_tx, pool_rx) = bounded::<GrayImage>(buffers);
+    for _ in 0..buffers {
+        pool_tx.send(GrayImage::new(0, 0))?;
+    }
+    Ok((pool_tx, pool_rx))
+}
+
+fn spawn_workers(
+    detectors: Vec<Box<dyn Detect>>,
+    frame_rx: &Receiver<Queued>,
+    outcome_tx: &Sender<Outcome>,
+    (pool_tx, pool_rx): (&Sender<GrayImage>, &Receiver<GrayImage>),
+    hooks: TestHooks,
+) -> anyhow::Result<Vec<thread::JoinHandle<()>>> {
+    let mut threads = Vec::with_capacity(detectors.len());
+    for (i, mut detector) in detectors.into_iter().enumerate() {
+        let (frame_rx, outcome_tx) = (frame_rx.clone(), outcome_tx.clone());
+        let (pool_tx, pool_rx) = (pool_tx.clone(), pool_rx.clone());
+        threads.push(
+            thread::Builder::new()
+                .name(format!("worker-{i}"))
+                .spawn(move || {
                     let mut decoder = Decoder::new();
                     // Take a buffer before a frame: while the sinks hold every buffer, frames
                     // stay in the queue, where capture can still drop the oldest.
@@ -296,167 +344,216 @@ impl Pipeline {
                             break;
                         }
                     }
-                },
-            )?);
-        }
-        drop((frame_rx, outcome_tx, pool_rx));
+                })?,
+        );
+    }
+    Ok(threads)
+}
 
+/// Puts the workers' outcomes back in capture order: an outcome that arrives before earlier
+/// ones waits here until they have come.
+#[derive(Default)]
+struct Orderer {
+    next: u64,
+    waiting: BTreeMap<u64, Outcome>,
+}
+
+impl Orderer {
+    fn insert(&mut self, outcome: Outcome) {
+        self.waiting.insert(outcome.order(), outcome);
+    }
+
+    /// The next outcome in capture order, once it has arrived.
+    fn pop(&mut self) -> Option<Outcome> {
+        let outcome = self.waiting.remove(&self.next)?;
+        self.next += 1;
+        Some(outcome)
+    }
+}
+
+/// The pipeline's last stage, on the calling thread: [`Orderer`] restores frame order,
+/// [`OrderingStage::deliver`] hands each result to the sinks, and the statistics and
+/// rejection summaries go out at their intervals.
+struct OrderingStage {
+    orderer: Orderer,
+    sinks: Vec<Box<dyn Sink>>,
+    observer: Box<dyn Observer>,
+    shared: Arc<Shared>,
+    /// Where delivered grey buffers go back to the workers.
+    pool: Sender<GrayImage>,
+    /// Queue wait, decode, detect and capture-to-sink latencies.
+    rings: [LatencyRing; 4],
+    stats: Stats,
+    first_error: Option<anyhow::Error>,
+    started: Instant,
+    stats_interval: Option<Duration>,
+    interval_start: Instant,
+    /// frames_in and frames_out when the interval started, for its rates.
+    at_interval: (u64, u64),
+    rejection_interval: Duration,
+    rejections_start: Instant,
+}
+
+impl OrderingStage {
+    fn new(
+        config: &PipelineConfig,
+        workers: usize,
+        sinks: Vec<Box<dyn Sink>>,
+        observer: Box<dyn Observer>,
+        shared: Arc<Shared>,
+        pool: Sender<GrayImage>,
+    ) -> OrderingStage {
         let stats_interval = (config.stats_interval_s > 0.0)
             .then(|| Duration::from_secs_f64(config.stats_interval_s));
-        let mut order = Reorder {
-            next: 0,
-            waiting: BTreeMap::new(),
-        };
-        let mut rings = [(); 4].map(|_| LatencyRing::new(1024));
-        let mut stats = Stats {
-            workers,
-            ..Stats::default()
-        };
-        let started = Instant::now();
-        let mut interval_start = Instant::now();
-        // Rejections are summarised at the statistics interval, or every 10 s when there are
-        // no statistics lines, so they are never silent.
-        let rejection_interval = stats_interval.unwrap_or(Duration::from_secs(10));
-        let mut rejections_start = Instant::now();
-        let summarise_rejections = |since: Instant| {
-            let total = shared.bad.load(Ordering::Relaxed);
-            let line = shared
-                .rejections
-                .lock()
-                .unwrap()
-                .summary(since.elapsed().as_secs_f64(), total);
-            if let Some((level, line)) = line {
-                log::log!(level, "{line}");
-            }
-        };
-        let (mut in_at_interval, mut out_at_interval) = (0u64, 0u64);
-        let mut first_error: Option<anyhow::Error> = None;
+        OrderingStage {
+            orderer: Orderer::default(),
+            sinks,
+            observer,
+            shared,
+            pool,
+            rings: [(); 4].map(|_| LatencyRing::new(1024)),
+            stats: Stats {
+                workers,
+                ..Stats::default()
+            },
+            first_error: None,
+            started: Instant::now(),
+            stats_interval,
+            interval_start: Instant::now(),
+            at_interval: (0, 0),
+            // Rejections are summarised at the statistics interval, or every 10 s when there
+            // are no statistics lines, so they are never silent.
+            rejection_interval: stats_interval.unwrap_or(Duration::from_secs(10)),
+            rejections_start: Instant::now(),
+        }
+    }
 
-        let refresh =
-            |stats: &mut Stats, rings: &mut [LatencyRing; 4], since: Instant, base: (u64, u64)| {
-                let (counters, state) = *shared.source.lock().unwrap();
-                stats.frames_in = shared.frames_in.load(Ordering::Relaxed);
-                stats.dropped = shared.dropped.load(Ordering::Relaxed);
-                stats.bad = shared.bad.load(Ordering::Relaxed);
-                stats.source = counters;
-                stats.source_state = state.to_string();
-                let seconds = since.elapsed().as_secs_f64().max(1e-9);
-                stats.fps_in = (stats.frames_in - base.0) as f64 / seconds;
-                stats.fps_out = (stats.frames_out - base.1) as f64 / seconds;
-                stats.queue_wait_ms = rings[0].percentiles();
-                stats.decode_ms = rings[1].percentiles();
-                stats.detect_ms = rings[2].percentiles();
-                stats.capture_to_sink_ms = rings[3].percentiles();
-            };
-
+    /// Takes outcomes until every worker and the capture thread have ended.
+    fn run(&mut self, outcomes: &Receiver<Outcome>, stop: &AtomicBool) {
         loop {
-            let timeout = stats_interval
-                .map(|i| i.saturating_sub(interval_start.elapsed()))
+            let timeout = self
+                .stats_interval
+                .map(|i| i.saturating_sub(self.interval_start.elapsed()))
                 .unwrap_or(Duration::from_millis(500));
-            match outcome_rx.recv_timeout(timeout) {
+            match outcomes.recv_timeout(timeout) {
                 Ok(outcome) => {
-                    let key = match &outcome {
-                        Outcome::Done { order, .. } | Outcome::Gone { order, .. } => *order,
-                    };
-                    order.waiting.insert(key, outcome);
-                    while let Some(outcome) = order.waiting.remove(&order.next) {
-                        order.next += 1;
-                        match outcome {
-                            Outcome::Gone {
-                                bad: Some((seq, reason)),
-                                ..
-                            } => shared.reject(seq, &reason),
-                            Outcome::Gone { bad: None, .. } => {}
-                            Outcome::Done {
-                                mut result,
-                                entered,
-                                queue_wait_ms,
-                                decode_ms,
-                                detect_ms,
-                                ..
-                            } => {
-                                result.latency_ms = entered.elapsed().as_secs_f64() * 1e3;
-                                rings[0].push(queue_wait_ms);
-                                rings[1].push(decode_ms);
-                                rings[2].push(detect_ms);
-                                rings[3].push(result.latency_ms);
-                                for sink in sinks.iter_mut() {
-                                    if let Err(e) = sink.accept(&result) {
-                                        if first_error.is_none() {
-                                            log::error!("{e:#}");
-                                            first_error = Some(e);
-                                        }
-                                    }
-                                }
-                                stats.frames_out += 1;
-                                observer.result_delivered();
-                                let gray =
-                                    std::mem::replace(&mut result.gray, GrayImage::new(0, 0));
-                                let _ = pool_tx.try_send(gray);
-                            }
-                        }
+                    self.orderer.insert(outcome);
+                    while let Some(outcome) = self.orderer.pop() {
+                        self.take(outcome);
                     }
                 }
                 Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
                 Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
             }
-            if first_error.is_some() {
+            if self.first_error.is_some() {
                 stop.store(true, Ordering::Relaxed);
             }
-            if let Some(interval) = stats_interval {
-                if interval_start.elapsed() >= interval {
-                    refresh(
-                        &mut stats,
-                        &mut rings,
-                        interval_start,
-                        (in_at_interval, out_at_interval),
-                    );
-                    log::info!("{}", stats.summary());
-                    for sink in sinks.iter_mut() {
-                        sink.statistics(&stats);
-                    }
-                    observer.statistics(&stats);
-                    interval_start = Instant::now();
-                    in_at_interval = stats.frames_in;
-                    out_at_interval = stats.frames_out;
+            self.report_if_due();
+        }
+    }
+
+    /// One outcome in frame order: a rejection is counted, a result delivered.
+    fn take(&mut self, outcome: Outcome) {
+        match outcome {
+            Outcome::Gone {
+                bad: Some((seq, reason)),
+                ..
+            } => self.shared.reject(seq, &reason),
+            Outcome::Gone { bad: None, .. } => {}
+            Outcome::Done { result, timing, .. } => self.deliver(result, timing),
+        }
+    }
+
+    /// The hand-off to the sinks: every result, in frame order, goes to each sink here; then
+    /// the watchdog hears of it and its grey buffer goes back to the workers.
+    fn deliver(&mut self, mut result: FrameResult, timing: Timing) {
+        result.latency_ms = timing.entered.elapsed().as_secs_f64() * 1e3;
+        self.rings[0].push(timing.queue_wait_ms);
+        self.rings[1].push(timing.decode_ms);
+        self.rings[2].push(timing.detect_ms);
+        self.rings[3].push(result.latency_ms);
+        for sink in self.sinks.iter_mut() {
+            if let Err(e) = sink.accept(&result) {
+                if self.first_error.is_none() {
+                    log::error!("{e:#}");
+                    self.first_error = Some(e);
                 }
             }
-            if rejections_start.elapsed() >= rejection_interval {
-                summarise_rejections(rejections_start);
-                rejections_start = Instant::now();
+        }
+        self.stats.frames_out += 1;
+        self.observer.result_delivered();
+        let gray = std::mem::replace(&mut result.gray, GrayImage::new(0, 0));
+        let _ = self.pool.try_send(gray);
+    }
+
+    /// The statistics line and the rejection summary, when their intervals are over.
+    fn report_if_due(&mut self) {
+        if let Some(interval) = self.stats_interval {
+            if self.interval_start.elapsed() >= interval {
+                self.refresh(self.interval_start, self.at_interval);
+                log::info!("{}", self.stats.summary());
+                for sink in self.sinks.iter_mut() {
+                    sink.statistics(&self.stats);
+                }
+                self.observer.statistics(&self.stats);
+                self.interval_start = Instant::now();
+                self.at_interval = (self.stats.frames_in, self.stats.frames_out);
             }
         }
+        if self.rejections_start.elapsed() >= self.rejection_interval {
+            self.summarise_rejections();
+            self.rejections_start = Instant::now();
+        }
+    }
 
-        let capture_result = capture
-            .join()
-            .map_err(|_| anyhow::anyhow!("capture thread panicked"))?;
-        for w in worker_threads {
-            w.join()
-                .map_err(|_| anyhow::anyhow!("detection worker panicked"))?;
+    fn summarise_rejections(&self) {
+        let total = self.shared.bad.load(Ordering::Relaxed);
+        let since = self.rejections_start.elapsed().as_secs_f64();
+        let line = self.shared.rejections.lock().unwrap().summary(since, total);
+        if let Some((level, line)) = line {
+            log::log!(level, "{line}");
         }
-        if shared.rejections.lock().unwrap().since_summary > 0 {
-            summarise_rejections(rejections_start);
+    }
+
+    /// Updates the figures: counts from the capture thread, rates since `since` counted from
+    /// `base` (frames in, frames out), latency percentiles.
+    fn refresh(&mut self, since: Instant, base: (u64, u64)) {
+        let shared = &self.shared;
+        let stats = &mut self.stats;
+        let (counters, state) = *shared.source.lock().unwrap();
+        stats.frames_in = shared.frames_in.load(Ordering::Relaxed);
+        stats.dropped = shared.dropped.load(Ordering::Relaxed);
+        stats.bad = shared.bad.load(Ordering::Relaxed);
+        stats.source = counters;
+        stats.source_state = state.to_string();
+        let seconds = since.elapsed().as_secs_f64().max(1e-9);
+        stats.fps_in = (stats.frames_in - base.0) as f64 / seconds;
+        stats.fps_out = (stats.frames_out - base.1) as f64 / seconds;
+        stats.queue_wait_ms = self.rings[0].percentiles();
+        stats.decode_ms = self.rings[1].percentiles();
+        stats.detect_ms = self.rings[2].percentiles();
+        stats.capture_to_sink_ms = self.rings[3].percentiles();
+    }
+
+    /// After the threads have ended: the last rejection summary, the final figures (rates
+    /// over the whole run) to every sink, the sinks flushed.
+    fn finish(mut self, capture_result: anyhow::Result<()>) -> anyhow::Result<Stats> {
+        if self.shared.rejections.lock().unwrap().since_summary > 0 {
+            self.summarise_rejections();
         }
-        // Rates over the whole run for the final figures.
-        refresh(&mut stats, &mut rings, started, (0, 0));
-        for sink in sinks.iter_mut() {
-            sink.statistics(&stats);
+        self.refresh(self.started, (0, 0));
+        for sink in self.sinks.iter_mut() {
+            sink.statistics(&self.stats);
             if let Err(e) = sink.finish() {
-                first_error.get_or_insert(e);
+                self.first_error.get_or_insert(e);
             }
         }
         capture_result?;
-        match first_error {
+        match self.first_error {
             Some(e) => Err(e),
-            None => Ok(stats),
+            None => Ok(self.stats),
         }
     }
-}
-
-/// Results that arrived before earlier ones, keyed by capture order.
-struct Reorder {
-    next: u64,
-    waiting: BTreeMap<u64, Outcome>,
 }
 
 fn capture_loop(
@@ -565,10 +662,12 @@ fn work(
     let detect_ms = t.elapsed().as_secs_f64() * 1e3;
     Outcome::Done {
         order,
-        entered,
-        queue_wait_ms,
-        decode_ms,
-        detect_ms,
+        timing: Timing {
+            entered,
+            queue_wait_ms,
+            decode_ms,
+            detect_ms,
+        },
         result: FrameResult {
             seq,
             timestamp_us,
