@@ -4,7 +4,7 @@
 //!
 //! Run: `cargo bench --bench protocol`
 
-use honeycombd::calib::CalibrationConfig;
+use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::link::protocol::{encode, split_result, Decoder, Encoder, Message, WireNode};
 use honeycombd::link::sim::{self, Event, SimOptions};
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
@@ -124,7 +124,8 @@ fn pty_round_trip() {
         max_rate_hz: 0.0,
         ..SerialConfig::default()
     };
-    let sink = SerialSink::start(&config, &CalibrationConfig::default()).unwrap();
+    let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
+    let sink = SerialSink::start(&config, &mapping).unwrap();
     let detection = Detection {
         nodes: (0..NODES as u32)
             .map(|i| Node {

@@ -1,7 +1,7 @@
 //! `honeycombd controller-sim` and `honeycombd listen` as programs: real binaries on kernel
 //! ptys, their `--json` output checked node by node, and their errors on bad input.
 
-use honeycombd::calib::CalibrationConfig;
+use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
 use honeycombd::recipe::detection::{Detection, Node};
 use serialport::SerialPort;
@@ -66,12 +66,13 @@ fn controller_sim_prints_one_json_line_per_result() {
         reopen_min_ms: 10,
         ..SerialConfig::default()
     };
-    let calibration = CalibrationConfig {
+    let mapping = Mapping::new(&CalibrationConfig {
         mm_per_px: 0.25,
         origin_mm: [100.0, 50.0],
-        homography: None,
-    };
-    let sink = SerialSink::start(&config, &calibration).unwrap();
+        ..CalibrationConfig::default()
+    })
+    .unwrap();
+    let sink = SerialSink::start(&config, &SharedMapping::new(mapping)).unwrap();
     let detection = Detection {
         nodes: (0..150)
             .map(|i| Node {

@@ -1,7 +1,7 @@
 //! The serial link over real kernel pseudo-terminals: the daemon's `SerialSink` on one end, the
 //! reference controller on the other, with noise, silence and a vanishing port in between.
 
-use honeycombd::calib::CalibrationConfig;
+use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::link::protocol::{CameraState, Message, Mode};
 use honeycombd::link::sim::{self, CompleteResult, Controller, Event, SimOptions, SimStats};
 use honeycombd::link::{pty_pair, LinkState, LinkStats, PtyPair, SerialConfig, SerialSink};
@@ -26,12 +26,15 @@ fn config(port: &str) -> SerialConfig {
     }
 }
 
-fn calibration() -> CalibrationConfig {
-    CalibrationConfig {
-        mm_per_px: 0.05,
-        origin_mm: [10.0, -5.0],
-        homography: None,
-    }
+fn calibration() -> SharedMapping {
+    SharedMapping::new(
+        Mapping::new(&CalibrationConfig {
+            mm_per_px: 0.05,
+            origin_mm: [10.0, -5.0],
+            ..CalibrationConfig::default()
+        })
+        .unwrap(),
+    )
 }
 
 /// A detection with `n` nodes at irregular sub-pixel positions.
@@ -116,10 +119,10 @@ fn wait_until(limit: Duration, mut done: impl FnMut() -> bool) -> bool {
 
 /// Checks every node of `got` against the detection it came from, through the calibration.
 fn assert_same_nodes(got: &CompleteResult, sent: &Detection) {
-    let cal = calibration().calibration().unwrap();
+    let cal = calibration().current();
     assert_eq!(got.nodes.len(), sent.nodes.len(), "frame {}", got.frame);
     for (g, s) in got.nodes.iter().zip(&sent.nodes) {
-        let (x, y) = cal.to_table(s.x, s.y);
+        let (x, y) = cal.to_mm(s.x, s.y).unwrap();
         assert_eq!((g.id, g.degree), (s.id, s.degree));
         assert!(
             (g.x_mm() - x).abs() <= 0.005 + 1e-9 && (g.y_mm() - y).abs() <= 0.005 + 1e-9,

@@ -91,7 +91,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let sinks: Vec<Box<dyn Sink>> = vec![
         Box::new(LinkSink::new(SerialSink::start(
             &config.serial,
-            &config.calibration,
+            &config.mapping()?,
         )?)),
         Box::new(OverlaySink::new(&args.overlay, 1)),
     ];

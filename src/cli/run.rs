@@ -15,6 +15,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .config
         .unwrap_or_else(|| PathBuf::from(crate::daemon::config::DEFAULT_PATH));
     let config = Config::load(&path)?;
+    // A calibration for another image size would map every node wrongly: refuse it now.
+    config
+        .mapping()?
+        .current()
+        .check_image_size(config.camera.width, config.camera.height)
+        .map_err(|e| crate::input_error(format!("{}: {e}", path.display())))?;
     crate::daemon::logging::init(&config.logging);
     let notifier = crate::daemon::notify::Notifier::from_env()?;
     let stop = crate::daemon::stop_on_signal(notifier.clone())?;

@@ -63,6 +63,14 @@ impl Config {
         Ok(config)
     }
 
+    /// The pixel → mm mapping of the `[calibration]` section, to share between the sinks and
+    /// the link (one copy, so a block height set at run time reaches all of them).
+    pub fn mapping(&self) -> anyhow::Result<crate::calib::SharedMapping> {
+        crate::calib::Mapping::new(&self.calibration)
+            .map(crate::calib::SharedMapping::new)
+            .map_err(|i| crate::input_error(i.within("calibration").to_string()))
+    }
+
     /// Range and consistency checks of every section.
     pub fn validate(&self) -> Result<(), Invalid> {
         fn within(section: &str, r: Result<(), Invalid>) -> Result<(), Invalid> {

@@ -52,7 +52,7 @@ pub fn sinks_from_config(config: &Config) -> anyhow::Result<Vec<Box<dyn Sink>>> 
     if config.serial.enabled() {
         sinks.push(Box::new(LinkSink::new(SerialSink::start(
             &config.serial,
-            &config.calibration,
+            &config.mapping()?,
         )?)));
     }
     if !config.output.json.is_empty() {

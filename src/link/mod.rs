@@ -5,9 +5,10 @@
 //! # API for the pipeline
 //!
 //! ```no_run
-//! # use honeycombd::{link::{SerialConfig, SerialSink}, calib::CalibrationConfig};
+//! # use honeycombd::{link::{SerialConfig, SerialSink}, calib::{CalibrationConfig, Mapping, SharedMapping}};
 //! # use honeycombd::{recipe::detection::Detection, link::protocol::CameraState};
-//! let sink = SerialSink::start(&SerialConfig::default(), &CalibrationConfig::default())?;
+//! let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default())?);
+//! let sink = SerialSink::start(&SerialConfig::default(), &mapping)?;
 //! // For every result, from any thread; never blocks: the newest result supersedes an unsent one.
 //! sink.offer(17, 1_000_000, &Detection::default());
 //! // Now and then, for the STATUS heartbeat.
@@ -28,7 +29,7 @@
 pub mod protocol;
 pub mod sim;
 
-use crate::calib::{Calibration, CalibrationConfig};
+use crate::calib::SharedMapping;
 use crate::link::protocol::{
     CameraState, Decoder, Encoder, Message, Mode, NodesChunk, Status, WireNode,
 };
@@ -250,7 +251,7 @@ impl Shared {
 /// from its own thread. See the module documentation.
 pub struct SerialSink {
     shared: Arc<Shared>,
-    calibration: Calibration,
+    mapping: SharedMapping,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -258,13 +259,12 @@ impl SerialSink {
     /// Starts the link thread, which opens `config.port` (re-opening it with back-off for as
     /// long as it is missing). Fails only on an invalid config or an empty port path; a port
     /// that cannot be opened yet is not an error, the link keeps trying.
-    pub fn start(config: &SerialConfig, calibration: &CalibrationConfig) -> anyhow::Result<Self> {
+    /// Node pixels become millimetres through `mapping`, at the block height it holds when
+    /// each result is offered.
+    pub fn start(config: &SerialConfig, mapping: &SharedMapping) -> anyhow::Result<Self> {
         config
             .validate()
             .map_err(|i| crate::input_error(format!("key `serial.{}`: {}", i.key, i.reason)))?;
-        let calibration = calibration.calibration().map_err(|i| {
-            crate::input_error(format!("key `calibration.{}`: {}", i.key, i.reason))
-        })?;
         if !config.enabled() {
             return Err(crate::input_error(
                 "key `serial.port`: empty, there is no serial link to start",
@@ -307,7 +307,7 @@ impl SerialSink {
         };
         Ok(SerialSink {
             shared,
-            calibration,
+            mapping: mapping.clone(),
             thread: Some(thread),
         })
     }
@@ -316,12 +316,15 @@ impl SerialSink {
     /// at once: node positions are converted to table millimetres here, and the result replaces
     /// any older one still waiting (counted as superseded).
     pub fn offer(&self, frame_seq: u64, timestamp_us: u64, detection: &Detection) {
+        let mapping = self.mapping.current();
+        // A validated mapping maps every pixel of its image (Mapping::new checks the border),
+        // so no node is dropped here in practice.
         let nodes = detection
             .nodes
             .iter()
-            .map(|n| {
-                let (x, y) = self.calibration.to_table(n.x, n.y);
-                WireNode::from_mm(n.id, x, y, n.degree)
+            .filter_map(|n| {
+                let (x, y) = mapping.to_mm(n.x, n.y)?;
+                Some(WireNode::from_mm(n.id, x, y, n.degree))
             })
             .collect();
         let result = Arc::new(Outgoing {
