@@ -7,7 +7,7 @@
 //! ```no_run
 //! # use honeycombd::{link::{SerialConfig, SerialSink}, calib::{CalibrationConfig, Mapping, SharedMapping}};
 //! # use honeycombd::{recipe::detection::Detection, link::protocol::CameraState};
-//! let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default())?);
+//! let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
 //! let sink = SerialSink::start(&SerialConfig::default(), &mapping)?;
 //! // For every result, from any thread; never blocks: the newest result supersedes an unsent one.
 //! sink.offer(17, 1_000_000, &Detection::default());
