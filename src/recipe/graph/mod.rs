@@ -203,24 +203,39 @@ impl Detect for GraphDetector {
 }
 
 impl GraphDetector {
+    /// One pass of the recipe at ridge distance `radius`: binarise, thin, trace the graph,
+    /// fit walls and nodes, and collect the accepted ones into the result.
     fn detect_with_radius(
         &mut self,
         gray: &GrayImage,
         trace: &mut Trace,
         radius: u32,
     ) -> Detection {
-        let (w, h) = (gray.width() as usize, gray.height() as usize);
         let mut det = Detection {
             width: gray.width(),
             height: gray.height(),
             ..Detection::default()
         };
-        let p = &self.params;
         let d = radius as usize;
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
         if w < 2 * d + 3 || h < 2 * d + 3 {
             return det;
         }
+        let bright = self.binarise(gray, d, trace);
+        let thickness = self.clean_and_thin(trace);
+        self.build_graph(thickness, trace);
+        self.fit(gray, bright, thickness, trace);
+        self.collect(&mut det);
+        trace.image("walls", || draw_segments(&det));
+        det
+    }
+
+    /// Ridge response at distance `d` in the polarity the frame votes for, raised in dim
+    /// regions, thresholded into `self.binary`. Returns the polarity (`true`: bright walls).
+    fn binarise(&mut self, gray: &GrayImage, d: usize, trace: &mut Trace) -> bool {
         let started = Instant::now();
+        let p = &self.params;
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
         ridge::smooth(
             gray.as_raw(),
             w,
@@ -241,8 +256,14 @@ impl GraphDetector {
         thin::clear_frame(&mut self.binary);
         trace.time("binarise", started);
         trace.image("binary", || self.binary.to_gray());
+        bright
+    }
 
+    /// Fills seams and small holes, removes specks and thins `self.binary` to its skeleton.
+    /// Returns the wall thickness of this frame: area over length of the wall pixels.
+    fn clean_and_thin(&mut self, trace: &mut Trace) -> f32 {
         let started = Instant::now();
+        let p = &self.params;
         let (bin, components) = (&mut self.binary, &mut self.components);
         let seam = p.max_seam_width_px as f32;
         thin::flip_components(bin, false, p.max_hole_px as usize, seam, components);
@@ -252,14 +273,17 @@ impl GraphDetector {
         let skeleton = bin.count_ones();
         trace.time("thin", started);
         trace.image("skeleton", || self.binary.to_gray());
-
-        // Wall thickness of this frame: area over length of the wall pixels.
-        let thickness = if skeleton > 0 {
-            (foreground as f64 / skeleton as f64).clamp(1.0, 20.0)
+        if skeleton > 0 {
+            (foreground as f64 / skeleton as f64).clamp(1.0, 20.0) as f32
         } else {
             1.0
-        } as f32;
+        }
+    }
+
+    /// Traces the skeleton into `self.topo`, with lengths in units of the wall `thickness`.
+    fn build_graph(&mut self, thickness: f32, trace: &mut Trace) {
         let started = Instant::now();
+        let p = &self.params;
         let simplify = skel::Simplify {
             spur_len: p.spur_len as f32 * thickness + 2.0,
             merge_len: p.merge_len as f32 * thickness + 1.0,
@@ -268,8 +292,13 @@ impl GraphDetector {
         };
         self.topo.build(&self.binary, &simplify);
         trace.time("graph", started);
+    }
 
+    /// Fits every wall of `self.topo` on the grey-level ridge, keeps the walls that fit
+    /// (`self.keep`) and places the nodes at the intersections of their walls.
+    fn fit(&mut self, gray: &GrayImage, bright: bool, thickness: f32, trace: &mut Trace) {
         let started = Instant::now();
+        let p = &self.params;
         let fit_params = fit::FitParams {
             trim: thickness + 1.0,
             half_width: 0.9 * thickness + 1.2,
@@ -302,8 +331,11 @@ impl GraphDetector {
             &mut self.fit_scratch,
         );
         trace.time("fit", started);
+    }
 
-        // Output: nodes with at least one accepted wall, renumbered densely.
+    /// Puts the nodes with at least one accepted wall, renumbered densely, and the accepted
+    /// walls into `det`.
+    fn collect(&mut self, det: &mut Detection) {
         self.degree.clear();
         self.degree.resize(self.topo.nodes.len(), 0);
         for (wall, &k) in self.topo.walls.iter().zip(&self.keep) {
@@ -345,25 +377,121 @@ impl GraphDetector {
                 });
             }
         }
-        trace.image("walls", || {
-            let mut img = GrayImage::new(w as u32, h as u32);
-            for s in &det.segments {
-                imageproc::drawing::draw_line_segment_mut(
-                    &mut img,
-                    (s.x1 as f32, s.y1 as f32),
-                    (s.x2 as f32, s.y2 as f32),
-                    image::Luma([255]),
-                );
-            }
-            img
-        });
-        det
     }
+}
+
+/// The walls of a detection drawn as white lines (the `walls` stage image).
+fn draw_segments(det: &Detection) -> GrayImage {
+    let mut img = GrayImage::new(det.width, det.height);
+    for s in &det.segments {
+        imageproc::drawing::draw_line_segment_mut(
+            &mut img,
+            (s.x1 as f32, s.y1 as f32),
+            (s.x2 as f32, s.y2 as f32),
+            image::Luma([255]),
+        );
+    }
+    img
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Distance from (x, y) to the nearest of the segments `[x1, y1, x2, y2]`.
+    fn distance(segments: &[[f64; 4]], x: f64, y: f64) -> f64 {
+        segments
+            .iter()
+            .map(|&[x1, y1, x2, y2]| {
+                let (dx, dy) = (x2 - x1, y2 - y1);
+                let t = (((x - x1) * dx + (y - y1) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+                (x - x1 - t * dx).hypot(y - y1 - t * dy)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// A `w`×`h` frame of grey 30 with bright (200) walls of `width` px along the given
+    /// segments, antialiased by the distance to their centre lines.
+    fn walls_image(w: u32, h: u32, width: f64, segments: &[[f64; 4]]) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| {
+            let d = distance(segments, x as f64, y as f64);
+            let cover = (0.5 * width + 0.5 - d).clamp(0.0, 1.0);
+            image::Luma([(30.0 + 170.0 * cover).round() as u8])
+        })
+    }
+
+    /// Runs the recipe's steps one by one at the configured ridge distance.
+    fn steps(gray: &GrayImage) -> (GraphDetector, bool, f32, Detection) {
+        let mut g = GraphDetector::new(&GraphParams::default());
+        let trace = &mut Trace::default();
+        let mut det = Detection {
+            width: gray.width(),
+            height: gray.height(),
+            ..Detection::default()
+        };
+        let bright = g.binarise(gray, g.params.ridge_radius_px as usize, trace);
+        let thickness = g.clean_and_thin(trace);
+        g.build_graph(thickness, trace);
+        g.fit(gray, bright, thickness, trace);
+        g.collect(&mut det);
+        (g, bright, thickness, det)
+    }
+
+    #[test]
+    fn a_y_step_by_step() {
+        // Junction at (30.3, 29.6), arms at 90°, 210° and 330° out to the frame.
+        let (cx, cy) = (30.3, 29.6);
+        let arm = |deg: f64| {
+            let a = deg.to_radians();
+            [cx, cy, cx + 40.0 * a.cos(), cy + 40.0 * a.sin()]
+        };
+        let arms = [arm(90.0), arm(210.0), arm(330.0)];
+        let gray = walls_image(60, 60, 2.0, &arms);
+        let (g, bright, thickness, det) = steps(&gray);
+        assert!(bright);
+        // The skeleton follows the walls' centre lines, and its area ratio is their
+        // thickness.
+        assert!(g.binary.count_ones() > 60);
+        for (x, y) in g.binary.ones() {
+            assert!(
+                distance(&arms, x as f64, y as f64) <= 1.5,
+                "skeleton pixel ({x}, {y})"
+            );
+        }
+        assert!((1.0..=4.0).contains(&thickness), "{thickness}");
+        // The graph: one junction of three walls.
+        let junctions: Vec<_> = det.nodes.iter().filter(|n| n.degree == 3).collect();
+        assert_eq!(junctions.len(), 1, "{:?}", det.nodes);
+        assert_eq!(det.edges.len(), 3, "{:?}", det.edges);
+        // The fit puts it at the intersection of the walls' ridges, well inside a pixel.
+        let j = junctions[0];
+        assert!(
+            (j.x - cx).hypot(j.y - cy) < 0.1,
+            "junction at ({}, {})",
+            j.x,
+            j.y
+        );
+    }
+
+    #[test]
+    fn a_double_wall_step_by_step() {
+        // Two foils of 1.5 px with a dark seam of 1.5 px between them, centred on y = 20.4.
+        let y = 20.4;
+        let gray = walls_image(
+            60,
+            40,
+            1.5,
+            &[[5.0, y - 1.5, 55.0, y - 1.5], [5.0, y + 1.5, 55.0, y + 1.5]],
+        );
+        let (g, _, _, det) = steps(&gray);
+        // The seam is filled before thinning, so the skeleton is one line: one wall whose two
+        // ends lie on the centre line between the foils.
+        assert_eq!(det.edges.len(), 1, "{:?}", det.nodes);
+        assert_eq!(g.topo.walls.iter().filter(|w| w.alive).count(), 1);
+        for n in &det.nodes {
+            assert!((n.y - y).abs() < 0.1, "end at ({}, {})", n.x, n.y);
+        }
+    }
 
     fn walls_of_length(n: usize, length: f64) -> Detection {
         Detection {
