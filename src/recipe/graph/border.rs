@@ -56,3 +56,44 @@ pub fn ridge_response_band(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recipe::graph::ridge::ridge_response;
+
+    #[test]
+    fn walls_along_each_border_respond_and_the_interior_is_kept() {
+        // 12×10, dark walls (polarity false) on row 1, row 8, column 1 and column 10.
+        let (w, h, d) = (12usize, 10usize, 2usize);
+        let mut img = vec![200u8; w * h];
+        for x in 0..w {
+            img[w + x] = 50;
+            img[8 * w + x] = 50;
+        }
+        for y in 0..h {
+            img[y * w + 1] = 50;
+            img[y * w + 10] = 50;
+        }
+        let mut out = Vec::new();
+        ridge_response(&img, w, h, d, false, &mut out);
+        // Mark the interior, which the band must not touch.
+        for y in d..h - d {
+            for x in d..w - d {
+                out[y * w + x] = 7;
+            }
+        }
+        ridge_response_band(&img, w, h, d, false, &mut out);
+        for (x, y) in [(5, 1), (5, 8), (1, 4), (10, 4)] {
+            assert_eq!(out[y * w + x], 150, "wall pixel ({x}, {y})");
+        }
+        for (x, y) in [(5, 0), (0, 4), (11, 5), (6, 9)] {
+            assert_eq!(out[y * w + x], 0, "pixel ({x}, {y}) outside the walls");
+        }
+        for y in d..h - d {
+            for x in d..w - d {
+                assert_eq!(out[y * w + x], 7, "interior ({x}, {y})");
+            }
+        }
+    }
+}

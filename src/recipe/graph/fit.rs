@@ -399,3 +399,83 @@ pub fn place_nodes(
         out.push([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det]);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_double_wall_profile_is_centred_between_its_foils() {
+        // Two foils with a seam of one sample, the pair centred on sample 4.3.
+        let profile = [
+            10.0, 10.0, 50.0, 170.0, 120.0, 40.0, 150.0, 110.0, 10.0, 10.0,
+        ];
+        let (centre, height) = ridge_centre(&profile, 12.0, 2).unwrap();
+        assert!((centre - 4.4).abs() < 0.3, "{centre}");
+        assert_eq!(height, 160.0);
+        // Without room for a seam only the brighter foil is the ridge.
+        let (single, _) = ridge_centre(&profile, 12.0, 0).unwrap();
+        assert!((single - 3.2).abs() < 0.3, "{single}");
+    }
+
+    #[test]
+    fn a_flat_or_faint_profile_is_no_ridge() {
+        assert!(ridge_centre(&[40.0; 7], 12.0, 2).is_none());
+        assert!(ridge_centre(&[40.0, 42.0, 48.0, 44.0, 40.0], 12.0, 2).is_none());
+    }
+
+    #[test]
+    fn a_node_with_one_wall_lands_on_the_line_and_an_l_at_its_corner() {
+        use crate::recipe::graph::skel::{SkelNode, SkelWall, Topology};
+        let mut topo = Topology::default();
+        // A horizontal wall on y = 5.25 from node 0 to node 1, and a vertical wall on
+        // x = 9.75 from node 1 to node 2; skeleton positions a pixel off.
+        topo.nodes = vec![
+            SkelNode { x: 1.0, y: 6.0 },
+            SkelNode { x: 10.0, y: 6.0 },
+            SkelNode { x: 10.0, y: 15.0 },
+        ];
+        let wall = |a, b| SkelWall {
+            a,
+            b,
+            start: 0,
+            len: 0,
+            alive: true,
+        };
+        topo.walls = vec![wall(0, 1), wall(1, 2)];
+        let line = |cx, cy, ux, uy| WallLine {
+            cx,
+            cy,
+            ux,
+            uy,
+            contrast: 100.0,
+            residual: 0.1,
+            support: 1.0,
+        };
+        let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
+        let mut out = Vec::new();
+        place_nodes(
+            &topo,
+            &lines,
+            &[true, true],
+            &mut out,
+            &mut FitScratch::default(),
+        );
+        // The free ends are projected onto their walls' lines; the corner is the intersection.
+        assert!(
+            (out[0][0] - 1.0).abs() < 1e-3 && (out[0][1] - 5.25).abs() < 0.01,
+            "{:?}",
+            out[0]
+        );
+        assert!(
+            (out[1][0] - 9.75).abs() < 0.01 && (out[1][1] - 5.25).abs() < 0.01,
+            "{:?}",
+            out[1]
+        );
+        assert!(
+            (out[2][0] - 9.75).abs() < 0.01 && (out[2][1] - 15.0).abs() < 1e-3,
+            "{:?}",
+            out[2]
+        );
+    }
+}

@@ -166,3 +166,63 @@ pub fn raise_weak_regions(
     }
     changed
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 256×64 with vertical walls every 8 px: `left` on the left half, `right` on the right.
+    fn two_halves(left: u8, right: u8) -> Vec<u8> {
+        let (w, h) = (256, 64);
+        let mut r = vec![0u8; w * h];
+        for y in 0..h {
+            for x in (0..w).step_by(8) {
+                r[y * w + x] = if x < 128 { left } else { right };
+            }
+        }
+        r
+    }
+
+    #[test]
+    fn even_walls_are_left_alone() {
+        let mut r = two_halves(60, 60);
+        let before = r.clone();
+        assert!(!raise_weak_regions(
+            &mut r,
+            256,
+            64,
+            10,
+            &mut LevelScratch::default()
+        ));
+        assert_eq!(r, before);
+    }
+
+    #[test]
+    fn a_region_without_walls_is_not_raised() {
+        // Only noise below the floor on the right: nothing there to raise.
+        let mut r = two_halves(90, 6);
+        let before = r.clone();
+        assert!(!raise_weak_regions(
+            &mut r,
+            256,
+            64,
+            10,
+            &mut LevelScratch::default()
+        ));
+        assert_eq!(r, before);
+    }
+
+    #[test]
+    fn a_much_weaker_region_is_raised_at_most_threefold() {
+        let mut r = two_halves(90, 12);
+        assert!(raise_weak_regions(
+            &mut r,
+            256,
+            64,
+            10,
+            &mut LevelScratch::default()
+        ));
+        assert_eq!(r[10 * 256 + 8], 90);
+        assert_eq!(r[10 * 256 + 248], 36);
+    }
+}

@@ -968,6 +968,179 @@ impl Topology {
 mod tests {
     use super::*;
 
+    /// The simplification the detector uses for walls one pixel thick.
+    const THIN_WALLS: Simplify = Simplify {
+        spur_len: 4.5,
+        merge_len: 2.5,
+        corner_tol: 1.5,
+        gap_len: 5.0,
+    };
+
+    /// A skeleton drawn as rows of text (`#` set), on a cleared one-pixel frame.
+    fn skeleton(rows: &[&str]) -> BitImage {
+        let mut img = BitImage::new(rows[0].len() as u32 + 2, rows.len() as u32 + 2);
+        for (y, row) in rows.iter().enumerate() {
+            for (x, c) in row.chars().enumerate() {
+                img.set(x as u32 + 1, y as u32 + 1, c == '#');
+            }
+        }
+        img
+    }
+
+    /// The live walls of a built topology as their end points (in image pixels), each end
+    /// with its degree, sorted so that tests can compare them.
+    fn walls(topo: &Topology) -> Vec<[(f32, f32, usize); 2]> {
+        let mut degree = vec![0usize; topo.nodes.len()];
+        for w in topo.walls.iter().filter(|w| w.alive) {
+            degree[w.a as usize] += 1;
+            degree[w.b as usize] += 1;
+        }
+        let end = |n: u32| {
+            let p = topo.nodes[n as usize];
+            (p.x, p.y, degree[n as usize])
+        };
+        let mut out: Vec<_> = topo
+            .walls
+            .iter()
+            .filter(|w| w.alive)
+            .map(|w| {
+                let (a, b) = (end(w.a), end(w.b));
+                if (a.0, a.1) <= (b.0, b.1) {
+                    [a, b]
+                } else {
+                    [b, a]
+                }
+            })
+            .collect();
+        out.sort_by(|p, q| p.partial_cmp(q).unwrap());
+        out
+    }
+
+    fn built(rows: &[&str]) -> Topology {
+        let mut topo = Topology::default();
+        topo.build(&skeleton(rows), &THIN_WALLS);
+        topo
+    }
+
+    fn near(p: (f32, f32, usize), x: f32, y: f32, tol: f32) -> bool {
+        (p.0 - x).hypot(p.1 - y) <= tol
+    }
+
+    #[test]
+    fn a_y_is_one_junction_of_three_walls() {
+        let topo = built(&[
+            "#.........#", //
+            ".#.......#.", //
+            "..#.....#..", //
+            "...#...#...", //
+            "....#.#....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+            ".....#.....", //
+        ]);
+        let walls = walls(&topo);
+        assert_eq!(walls.len(), 3, "{walls:?}");
+        // Every wall runs from a free end to the one junction, which sits where the arms meet
+        // (pixel (5, 5) of the drawing is (6, 6) in the framed image).
+        for [p, q] in &walls {
+            let (end, junction) = if p.2 == 1 { (p, q) } else { (q, p) };
+            assert_eq!((end.2, junction.2), (1, 3), "{walls:?}");
+            assert!(near(*junction, 6.0, 6.0, 1.0), "{junction:?}");
+        }
+        let ends: Vec<_> = walls
+            .iter()
+            .map(|[p, q]| if p.2 == 1 { *p } else { *q })
+            .collect();
+        for (x, y) in [(1.0, 1.0), (11.0, 1.0), (6.0, 13.0)] {
+            assert!(
+                ends.iter().any(|&e| near(e, x, y, 1.0)),
+                "no end at ({x}, {y}): {ends:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_short_spur_is_pruned_and_a_long_stem_is_a_wall() {
+        // A stem of two pixels is shorter than the spur length: the T is one straight wall.
+        let spur = built(&[
+            "##################", //
+            ".........#........", //
+            ".........#........", //
+        ]);
+        let walls_spur = walls(&spur);
+        assert_eq!(walls_spur.len(), 1, "{walls_spur:?}");
+        let [a, b] = walls_spur[0];
+        assert!(
+            near(a, 1.0, 1.0, 0.5) && near(b, 18.0, 1.0, 0.5),
+            "{a:?} {b:?}"
+        );
+        assert_eq!((a.2, b.2), (1, 1));
+        // A stem of eight pixels is a wall: three walls at a junction of degree three.
+        let stem = built(&[
+            "##################", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+            ".........#........", //
+        ]);
+        let walls_stem = walls(&stem);
+        assert_eq!(walls_stem.len(), 3, "{walls_stem:?}");
+        let junctions: Vec<_> = walls_stem.iter().flatten().filter(|p| p.2 == 3).collect();
+        assert_eq!(junctions.len(), 3, "one junction shared by the three walls");
+        assert!(near(*junctions[0], 10.0, 1.5, 1.0), "{junctions:?}");
+    }
+
+    #[test]
+    fn an_l_corner_splits_into_two_walls() {
+        let topo = built(&[
+            ".##############", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+            "#..............", //
+        ]);
+        let walls = walls(&topo);
+        assert_eq!(walls.len(), 2, "{walls:?}");
+        // The corner is a node of degree two where both walls end; the far ends are free.
+        let corners: Vec<_> = walls.iter().flatten().filter(|p| p.2 == 2).collect();
+        assert_eq!(corners.len(), 2, "{walls:?}");
+        assert!(near(*corners[0], 1.5, 1.5, 1.0), "{corners:?}");
+        let ends: Vec<_> = walls.iter().flatten().filter(|p| p.2 == 1).collect();
+        assert!(ends.iter().any(|e| near(**e, 15.0, 1.0, 0.5)), "{ends:?}");
+        assert!(ends.iter().any(|e| near(**e, 1.0, 11.0, 0.5)), "{ends:?}");
+    }
+
+    #[test]
+    fn a_short_gap_is_bridged_and_a_long_one_is_not() {
+        // Three missing pixels (ends four apart, within the gap length): one wall.
+        let short = walls(&built(&["#############...#############"]));
+        assert_eq!(short.len(), 1, "{short:?}");
+        let [a, b] = short[0];
+        assert!(
+            near(a, 1.0, 1.0, 0.5) && near(b, 29.0, 1.0, 0.5),
+            "{a:?} {b:?}"
+        );
+        // Eight missing pixels: two walls with free ends facing each other.
+        let long = walls(&built(&["#############........#############"]));
+        assert_eq!(long.len(), 2, "{long:?}");
+        assert!(long.iter().flatten().all(|p| p.2 == 1), "{long:?}");
+    }
+
     #[test]
     fn packed_patterns_and_chain_masks_match_pixel_lookups() {
         // Random pixels on a frame-cleared 200×6 image, so words edges are crossed.
