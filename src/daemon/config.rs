@@ -1,5 +1,5 @@
 //! The daemon's one TOML configuration file: its sections (camera, recipe, pipeline, output,
-//! serial, calibration, logging), loading with the failing key's path, and range checks.
+//! serial, calibration, map, logging), loading with the failing key's path, and range checks.
 //!
 //! Each section's type lives in the module that uses it; this module only assembles them, so
 //! adding a key means touching one module and `config/honeycombd.toml`, nothing else.
@@ -21,6 +21,7 @@ pub struct Config {
     pub output: crate::sink::OutputConfig,
     pub serial: crate::link::SerialConfig,
     pub calibration: crate::calib::CalibrationConfig,
+    pub map: crate::map::MapConfig,
     pub logging: crate::daemon::logging::LoggingConfig,
 }
 
@@ -82,6 +83,7 @@ impl Config {
         within("output", self.output.validate())?;
         within("serial", self.serial.validate())?;
         within("calibration", self.calibration.validate())?;
+        within("map", self.map.validate())?;
         within("logging", self.logging.validate())?;
         Ok(())
     }
@@ -118,5 +120,6 @@ mod tests {
         let defaults = Config::default();
         assert_eq!(example.recipe.graph, defaults.recipe.graph);
         assert_eq!(example.recipe.paper, defaults.recipe.paper);
+        assert_eq!(example.map, defaults.map);
     }
 }

@@ -24,6 +24,7 @@ mod camera;
 mod lattice;
 mod raster;
 mod rng;
+pub mod sequence;
 
 use crate::tools::truth::{Truth, TruthEdge, TruthNode};
 use camera::Camera;
@@ -347,39 +348,97 @@ impl Params {
 /// assert!(honeycombd::tools::synth::render("no_such_preset", 1).is_err());
 /// ```
 pub fn render(preset: &str, seed: u64) -> anyhow::Result<(GrayImage, Truth)> {
-    let p = Params::for_preset(preset, seed)?;
-    let (w, h) = (p.width as usize, p.height as usize);
-    let half_diag = (w as f64).hypot(h as f64) / 2.0;
-    let cam = Camera {
-        principal: [
-            (w as f64 - 1.0) / 2.0 + p.principal_offset[0],
-            (h as f64 - 1.0) / 2.0 + p.principal_offset[1],
-        ],
-        tilt: [p.tilt[0] / half_diag, p.tilt[1] / half_diag],
-        k1: -p.distortion * (1.0 - p.k2_ratio),
-        k2: -p.distortion * p.k2_ratio,
-        norm_radius: half_diag,
-        bottom_shrink: p.parallax_corner_px / half_diag,
-    };
+    Drawn::new(preset, seed, [0.0, 0.0])?.finish(None, 0)
+}
 
-    let geometry = build_geometry(&p, &cam, &mut Rng::stream(preset, seed, "geometry"));
-    let mut canvas = draw(
-        &p,
-        &cam,
-        &geometry,
-        &mut Rng::stream(preset, seed, "drawing"),
-    );
-    light_and_sensor(&p, &mut canvas, &mut Rng::stream(preset, seed, "sensor"));
-    let mut image = GrayImage::from_fn(p.width, p.height, |x, y| {
-        image::Luma([canvas[y as usize * w + x as usize]
-            .round()
-            .clamp(0.0, 255.0) as u8])
-    });
-    if let Some(q) = p.jpeg_quality {
-        image = jpeg_roundtrip(&image, q)?;
+/// A block drawn on the table, before what changes from frame to frame (what hides it, the
+/// light and the sensor), with its truth; a sequence draws it once.
+struct Drawn {
+    preset: String,
+    seed: u64,
+    p: Params,
+    canvas: Vec<f32>,
+    truth: Truth,
+}
+
+impl Drawn {
+    fn new(preset: &str, seed: u64, shift_px: [f64; 2]) -> anyhow::Result<Drawn> {
+        let p = Params::for_preset(preset, seed)?;
+        let (w, h) = (p.width as usize, p.height as usize);
+        let half_diag = (w as f64).hypot(h as f64) / 2.0;
+        let cam = Camera {
+            principal: [
+                (w as f64 - 1.0) / 2.0 + p.principal_offset[0],
+                (h as f64 - 1.0) / 2.0 + p.principal_offset[1],
+            ],
+            tilt: [p.tilt[0] / half_diag, p.tilt[1] / half_diag],
+            k1: -p.distortion * (1.0 - p.k2_ratio),
+            k2: -p.distortion * p.k2_ratio,
+            norm_radius: half_diag,
+            bottom_shrink: p.parallax_corner_px / half_diag,
+        };
+        let mut geometry = build_geometry(&p, &cam, &mut Rng::stream(preset, seed, "geometry"));
+        geometry.shift(shift_px);
+        let canvas = draw(
+            &p,
+            &cam,
+            &geometry,
+            &mut Rng::stream(preset, seed, "drawing"),
+        );
+        let truth = make_truth(preset, seed, &p, &geometry)?;
+        Ok(Drawn {
+            preset: preset.to_string(),
+            seed,
+            p,
+            canvas,
+            truth,
+        })
     }
-    let truth = make_truth(preset, seed, &p, &geometry)?;
-    Ok((image, truth))
+
+    /// The frame with `occluder` (`[x0, y0, x1, y1]`, pixels) hiding part of it and the
+    /// sensor noise of frame `frame` (0 is [`render`]'s).
+    fn finish(&self, occluder: Option<[f64; 4]>, frame: u64) -> anyhow::Result<(GrayImage, Truth)> {
+        let p = &self.p;
+        let w = p.width as usize;
+        let mut canvas = self.canvas.clone();
+        if let Some(rect) = occluder {
+            hide(p, rect, &mut canvas);
+        }
+        let mut noise = if frame == 0 {
+            Rng::stream(&self.preset, self.seed, "sensor")
+        } else {
+            Rng::stream(&self.preset, self.seed, &format!("sensor {frame}"))
+        };
+        light_and_sensor(p, &mut canvas, &mut noise);
+        let mut image = GrayImage::from_fn(p.width, p.height, |x, y| {
+            image::Luma([canvas[y as usize * w + x as usize]
+                .round()
+                .clamp(0.0, 255.0) as u8])
+        });
+        if let Some(q) = p.jpeg_quality {
+            image = jpeg_roundtrip(&image, q)?;
+        }
+        Ok((image, self.truth.clone()))
+    }
+}
+
+/// Paints a part of the machine over the drawn block: matte, lit like the rest of the frame
+/// (light and sensor come after), with antialiased borders.
+fn hide(p: &Params, [x0, y0, x1, y1]: [f64; 4], canvas: &mut [f32]) {
+    let value = (p.floor_level + 0.45 * (p.top_level - p.floor_level)) as f32;
+    let (w, h) = (p.width as usize, p.height as usize);
+    let cover = |v: f64, lo: f64, hi: f64| (v - lo + 0.5).min(hi - v + 0.5).clamp(0.0, 1.0);
+    for y in 0..h {
+        let cy = cover(y as f64, y0, y1);
+        if cy == 0.0 {
+            continue;
+        }
+        for x in 0..w {
+            let c = (cy * cover(x as f64, x0, x1)) as f32;
+            let px = &mut canvas[y * w + x];
+            *px += c * (value - *px);
+        }
+    }
 }
 
 /// The block as the camera sees it: plane and image positions of every node.
@@ -393,6 +452,19 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// Moves the block on the table by `shift_px` (pixels at the image centre).
+    fn shift(&mut self, shift_px: [f64; 2]) {
+        if shift_px == [0.0, 0.0] {
+            return;
+        }
+        for (i, q) in self.plane.iter_mut().enumerate() {
+            q[0] += shift_px[0];
+            q[1] += shift_px[1];
+            self.top[i] = self.camera.project(*q);
+            self.bottom[i] = self.camera.project_bottom(*q);
+        }
+    }
+
     fn camera_at(&self, q: [f64; 2]) -> [f64; 2] {
         let m = self.camera.project(q);
         [(m[0] * 1e4).round() / 1e4, (m[1] * 1e4).round() / 1e4]

@@ -1,0 +1,454 @@
+//! The tracks of one map: a frame's nodes matched to the tracks, each track's position as the
+//! robust mean of its last observations, and the confirmation that turns a track or a wall
+//! seen in enough frames in a row into a part of the map with an id.
+//!
+//! Matching is in two steps because the honeycomb repeats: nearest tracks within half a wall
+//! length give the frame's shift against the map (their median), then each node takes the
+//! nearest track within 0.3 wall lengths of its shifted position, one node per track. A node
+//! that matches nothing and lies farther than that from every track starts a new tentative
+//! track; one that lost its track to a nearer node starts nothing, so a node is never
+//! duplicated. A tentative track missed in one frame is dropped (it was noise, or the edge of
+//! something passing over the block); a confirmed one is never dropped, only aged.
+
+use crate::recipe::detection::Detection;
+
+const NONE: u32 = u32::MAX;
+
+/// Wall ends this close to the frame border are where the border cuts a wall.
+const BORDER_CUT_PX: f64 = 4.0;
+
+/// The matching radii, as shares of the typical wall length.
+const COARSE_RADIUS: f64 = 0.5;
+const FINE_RADIUS: f64 = 0.3;
+
+/// A frame's nodes as the map takes them (junctions, and wall ends at the frame border) and
+/// the walls between them.
+#[derive(Debug, Default)]
+pub(super) struct FrameNodes {
+    pub pos: Vec<[f64; 2]>,
+    pub degree: Vec<u8>,
+    /// Walls as pairs of indices into `pos`.
+    pub walls: Vec<(u32, u32)>,
+    /// Median wall length of the frame, pixels.
+    pub wall_px: f64,
+    slot: Vec<u32>,
+    lengths: Vec<f64>,
+}
+
+impl FrameNodes {
+    /// Refills from `detection`, reusing the buffers.
+    pub fn fill(&mut self, detection: &Detection) {
+        self.pos.clear();
+        self.degree.clear();
+        self.walls.clear();
+        self.lengths.clear();
+        let max_id = detection
+            .nodes
+            .iter()
+            .map(|n| n.id)
+            .max()
+            .map_or(0, |m| m as usize + 1);
+        self.slot.clear();
+        // Recipes number nodes by position; a sparse list still indexes, through `slot`.
+        self.slot
+            .resize(max_id.min(16 * detection.nodes.len() + 16), NONE);
+        for (i, n) in detection.nodes.iter().enumerate() {
+            if let Some(s) = self.slot.get_mut(n.id as usize) {
+                *s = i as u32;
+            }
+        }
+        let slot = |id: u32| self.slot.get(id as usize).copied().unwrap_or(NONE);
+        for e in &detection.edges {
+            let (a, b) = (slot(e.a), slot(e.b));
+            if a != NONE && b != NONE && a != b {
+                let (p, q) = (&detection.nodes[a as usize], &detection.nodes[b as usize]);
+                self.lengths.push((p.x - q.x).hypot(p.y - q.y));
+            }
+        }
+        self.wall_px = if self.lengths.is_empty() {
+            0.0
+        } else {
+            let mid = self.lengths.len() / 2;
+            *self.lengths.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
+        // A wall end inside the view is where something over the block cuts a wall; near the
+        // frame border it is a node whose other walls the border cuts, except right at the
+        // border, where it is the cut itself.
+        let (w, h) = (f64::from(detection.width), f64::from(detection.height));
+        let within = |x: f64, y: f64, d: f64| x < d || y < d || x > w - 1.0 - d || y > h - 1.0 - d;
+        let reach = self.wall_px;
+        let near_border = |x: f64, y: f64| within(x, y, reach) && !within(x, y, BORDER_CUT_PX);
+        for s in self.slot.iter_mut() {
+            if *s == NONE {
+                continue;
+            }
+            let n = &detection.nodes[*s as usize];
+            if n.degree >= 2 || (n.degree == 1 && near_border(n.x, n.y)) {
+                *s = self.pos.len() as u32;
+                self.pos.push([n.x, n.y]);
+                self.degree.push(n.degree);
+            } else {
+                *s = NONE;
+            }
+        }
+        for e in &detection.edges {
+            let (a, b) = (self.slot(e.a), self.slot(e.b));
+            if a != NONE && b != NONE && a != b {
+                self.walls.push((a, b));
+            }
+        }
+    }
+
+    fn slot(&self, id: u32) -> u32 {
+        self.slot.get(id as usize).copied().unwrap_or(NONE)
+    }
+}
+
+/// One node of the map, confirmed (with an id) or tentative.
+#[derive(Debug, Clone)]
+pub(super) struct Track {
+    /// Names the track in wall keys while it has no id yet.
+    key: u32,
+    pub id: Option<u32>,
+    ring: Vec<[f64; 2]>,
+    next: usize,
+    pub fused: [f64; 2],
+    pub seen: u32,
+    streak: u32,
+    pub last_frame: u64,
+    /// Observed degrees up to 2 (at the frame border), 3, and 4 or more.
+    degrees: [u32; 3],
+}
+
+impl Track {
+    /// The degree observed most often.
+    pub fn degree(&self) -> u8 {
+        let best = (0..3).max_by_key(|&i| (self.degrees[i], i)).unwrap_or(1);
+        best as u8 + 2
+    }
+}
+
+/// One wall of the map, between two tracks; it gets its ids once both ends have theirs.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Wall {
+    pub ids: Option<(u32, u32)>,
+    pub seen: u32,
+    streak: u32,
+    pub last_frame: u64,
+}
+
+/// How a frame lies against the tracks: shift and the share of its nodes that matched.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Registration {
+    pub nodes: usize,
+    pub matched: usize,
+    pub shift_px: [f64; 2],
+}
+
+impl Registration {
+    pub fn matched_share(&self) -> f64 {
+        if self.nodes == 0 {
+            0.0
+        } else {
+            self.matched as f64 / self.nodes as f64
+        }
+    }
+}
+
+/// The tracks and walls of one map, and the scratch of matching a frame to them.
+pub(super) struct Fusion {
+    pub tracks: Vec<Track>,
+    /// By the keys of their two tracks, smaller first.
+    pub walls: std::collections::HashMap<(u32, u32), Wall>,
+    id_of_key: std::collections::HashMap<u32, u32>,
+    next_key: u32,
+    /// Ids handed out: confirmed tracks have ids `0..next_id`.
+    pub next_id: u32,
+    /// Frames fused.
+    pub frames: u64,
+    /// Typical wall length, pixels (0 before the first frame).
+    pub wall_px: f64,
+    observations: usize,
+    confirm_frames: u32,
+    grid: Grid,
+    assigned: Vec<u32>,
+    nearest: Vec<f64>,
+    claim: Vec<(u32, f64)>,
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    robust: Vec<f64>,
+}
+
+impl Fusion {
+    pub fn new(observations: usize, confirm_frames: u32) -> Fusion {
+        Fusion {
+            tracks: Vec::new(),
+            walls: Default::default(),
+            id_of_key: Default::default(),
+            next_key: 0,
+            next_id: 0,
+            frames: 0,
+            wall_px: 0.0,
+            observations: observations.max(1),
+            confirm_frames: confirm_frames.max(1),
+            grid: Grid::default(),
+            assigned: Vec::new(),
+            nearest: Vec::new(),
+            claim: Vec::new(),
+            dx: Vec::new(),
+            dy: Vec::new(),
+            robust: Vec::new(),
+        }
+    }
+
+    fn radii(&self, frame: &FrameNodes) -> (f64, f64) {
+        let wall = if self.wall_px > 0.0 {
+            self.wall_px
+        } else {
+            frame.wall_px
+        };
+        (COARSE_RADIUS * wall, FINE_RADIUS * wall)
+    }
+
+    /// Matches `frame` to the tracks (kept for [`Self::fuse`] of the same frame).
+    pub fn register(&mut self, frame: &FrameNodes) -> Registration {
+        let n = frame.pos.len();
+        self.assigned.clear();
+        self.assigned.resize(n, NONE);
+        self.nearest.clear();
+        self.nearest.resize(n, f64::INFINITY);
+        let mut reg = Registration {
+            nodes: n,
+            ..Registration::default()
+        };
+        let (coarse, fine) = self.radii(frame);
+        if self.tracks.is_empty() || n == 0 || coarse <= 0.0 {
+            return reg;
+        }
+        self.grid.build(self.tracks.iter().map(|t| t.fused), coarse);
+        self.dx.clear();
+        self.dy.clear();
+        for p in &frame.pos {
+            if let Some((t, _)) = self.grid.nearest(*p, coarse, &self.tracks) {
+                let q = self.tracks[t as usize].fused;
+                self.dx.push(p[0] - q[0]);
+                self.dy.push(p[1] - q[1]);
+            }
+        }
+        if self.dx.len() >= 3 {
+            reg.shift_px = [median(&mut self.dx), median(&mut self.dy)];
+        }
+        self.claim.clear();
+        self.claim.resize(self.tracks.len(), (NONE, f64::INFINITY));
+        for (i, p) in frame.pos.iter().enumerate() {
+            let q = [p[0] - reg.shift_px[0], p[1] - reg.shift_px[1]];
+            if let Some((t, d)) = self.grid.nearest(q, coarse, &self.tracks) {
+                self.nearest[i] = d;
+                let c = &mut self.claim[t as usize];
+                if d <= fine && d < c.1 {
+                    *c = (i as u32, d);
+                }
+            }
+        }
+        for (t, c) in self.claim.iter().enumerate() {
+            if c.0 != NONE {
+                self.assigned[c.0 as usize] = t as u32;
+                reg.matched += 1;
+            }
+        }
+        reg
+    }
+
+    /// Fuses the frame last given to [`Self::register`].
+    pub fn fuse(&mut self, frame: &FrameNodes) {
+        self.frames += 1;
+        let now = self.frames;
+        self.wall_px = if self.wall_px > 0.0 {
+            0.9 * self.wall_px + 0.1 * frame.wall_px
+        } else {
+            frame.wall_px
+        };
+        let (_, fine) = self.radii(frame);
+        for i in 0..frame.pos.len() {
+            if self.assigned[i] == NONE && self.nearest[i] > fine {
+                self.assigned[i] = self.tracks.len() as u32;
+                self.tracks.push(Track {
+                    key: self.next_key,
+                    id: None,
+                    ring: Vec::with_capacity(self.observations),
+                    next: 0,
+                    fused: frame.pos[i],
+                    seen: 0,
+                    streak: 0,
+                    last_frame: 0,
+                    degrees: [0; 3],
+                });
+                self.next_key += 1;
+            }
+            let t = self.assigned[i];
+            if t == NONE {
+                continue;
+            }
+            let track = &mut self.tracks[t as usize];
+            if track.ring.len() < self.observations {
+                track.ring.push(frame.pos[i]);
+            } else {
+                track.ring[track.next] = frame.pos[i];
+            }
+            track.next = (track.next + 1) % self.observations;
+            track.streak = if track.last_frame + 1 == now {
+                track.streak + 1
+            } else {
+                1
+            };
+            track.seen += 1;
+            track.last_frame = now;
+            track.degrees[(frame.degree[i].clamp(2, 4) - 2) as usize] += 1;
+            track.fused = robust_mean(&track.ring, &mut self.robust);
+        }
+        for &(a, b) in &frame.walls {
+            let (ta, tb) = (self.assigned[a as usize], self.assigned[b as usize]);
+            if ta == NONE || tb == NONE || ta == tb {
+                continue;
+            }
+            let (ka, kb) = (self.tracks[ta as usize].key, self.tracks[tb as usize].key);
+            let wall = self.walls.entry((ka.min(kb), ka.max(kb))).or_insert(Wall {
+                ids: None,
+                seen: 0,
+                streak: 0,
+                last_frame: 0,
+            });
+            if wall.last_frame == now {
+                continue;
+            }
+            wall.streak = if wall.last_frame + 1 == now {
+                wall.streak + 1
+            } else {
+                1
+            };
+            wall.seen += 1;
+            wall.last_frame = now;
+        }
+        // A tentative track or wall must be seen in every frame until it is confirmed.
+        self.tracks
+            .retain(|t| t.id.is_some() || t.last_frame == now);
+        self.walls
+            .retain(|_, w| w.ids.is_some() || w.last_frame == now);
+        for track in &mut self.tracks {
+            if track.id.is_none() && track.streak >= self.confirm_frames {
+                track.id = Some(self.next_id);
+                self.id_of_key.insert(track.key, self.next_id);
+                self.next_id += 1;
+            }
+        }
+        for ((ka, kb), wall) in self.walls.iter_mut() {
+            if wall.ids.is_none() && wall.streak >= self.confirm_frames {
+                if let (Some(&a), Some(&b)) = (self.id_of_key.get(ka), self.id_of_key.get(kb)) {
+                    wall.ids = Some((a.min(b), a.max(b)));
+                }
+            }
+        }
+    }
+}
+
+/// The median of `values` (reordered).
+fn median(values: &mut [f64]) -> f64 {
+    let mid = values.len() / 2;
+    *values.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+/// The mean of the observations within three median distances of their median point, so a
+/// frame that saw the node half hidden, or a false match, does not pull it.
+fn robust_mean(ring: &[[f64; 2]], scratch: &mut Vec<f64>) -> [f64; 2] {
+    if ring.len() < 3 {
+        let n = ring.len() as f64;
+        let s = ring
+            .iter()
+            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        return [s[0] / n, s[1] / n];
+    }
+    scratch.clear();
+    scratch.extend(ring.iter().map(|p| p[0]));
+    let mx = median(scratch);
+    scratch.clear();
+    scratch.extend(ring.iter().map(|p| p[1]));
+    let my = median(scratch);
+    scratch.clear();
+    scratch.extend(ring.iter().map(|p| (p[0] - mx).hypot(p[1] - my)));
+    // The floor keeps identical observations (a noiseless source) from excluding each other.
+    let limit = (3.0 * median(scratch)).max(0.05);
+    let (mut s, mut n) = ([0.0, 0.0], 0.0);
+    for p in ring {
+        if (p[0] - mx).hypot(p[1] - my) <= limit {
+            s = [s[0] + p[0], s[1] + p[1]];
+            n += 1.0;
+        }
+    }
+    [s[0] / n, s[1] / n]
+}
+
+/// Track positions bucketed in square cells, for nearest-track queries within a cell size.
+#[derive(Default)]
+struct Grid {
+    origin: [f64; 2],
+    cell: f64,
+    cols: usize,
+    rows: usize,
+    head: Vec<u32>,
+    next: Vec<u32>,
+}
+
+impl Grid {
+    fn build(&mut self, points: impl Iterator<Item = [f64; 2]> + Clone, cell: f64) {
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for p in points.clone() {
+            lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+            hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+        }
+        self.origin = lo;
+        self.cell = cell;
+        self.cols = ((hi[0] - lo[0]) / cell) as usize + 1;
+        self.rows = ((hi[1] - lo[1]) / cell) as usize + 1;
+        self.head.clear();
+        self.head.resize(self.cols * self.rows, NONE);
+        self.next.clear();
+        for (i, p) in points.enumerate() {
+            let c = self.cell_of(p).expect("inside its own bounds");
+            self.next.push(self.head[c]);
+            self.head[c] = i as u32;
+        }
+    }
+
+    fn cell_of(&self, p: [f64; 2]) -> Option<usize> {
+        let (cx, cy) = (
+            ((p[0] - self.origin[0]) / self.cell).floor(),
+            ((p[1] - self.origin[1]) / self.cell).floor(),
+        );
+        (cx >= 0.0 && cy >= 0.0 && (cx as usize) < self.cols && (cy as usize) < self.rows)
+            .then(|| cy as usize * self.cols + cx as usize)
+    }
+
+    /// The nearest track within `radius` (at most the cell size) of `q`, and its distance.
+    fn nearest(&self, q: [f64; 2], radius: f64, tracks: &[Track]) -> Option<(u32, f64)> {
+        let cx = ((q[0] - self.origin[0]) / self.cell).floor() as i64;
+        let cy = ((q[1] - self.origin[1]) / self.cell).floor() as i64;
+        let mut best: Option<(u32, f64)> = None;
+        for y in cy - 1..=cy + 1 {
+            for x in cx - 1..=cx + 1 {
+                if x < 0 || y < 0 || x as usize >= self.cols || y as usize >= self.rows {
+                    continue;
+                }
+                let mut i = self.head[y as usize * self.cols + x as usize];
+                while i != NONE {
+                    let p = tracks[i as usize].fused;
+                    let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+                    if d <= radius && best.is_none_or(|b| d < b.1) {
+                        best = Some((i, d));
+                    }
+                    i = self.next[i as usize];
+                }
+            }
+        }
+        best
+    }
+}
