@@ -133,6 +133,8 @@ fn pty_round_trip() {
                 x: (i % 40) as f64 * 30.5,
                 y: (i / 40) as f64 * 26.25,
                 degree: 3,
+                x_mm: None,
+                y_mm: None,
             })
             .collect(),
         ..Detection::default()

@@ -80,6 +80,8 @@ fn controller_sim_prints_one_json_line_per_result() {
                 x: i as f64 * 3.3,
                 y: 700.0 - i as f64 * 1.7,
                 degree: 3,
+                x_mm: None,
+                y_mm: None,
             })
             .collect(),
         ..Detection::default()

@@ -48,6 +48,8 @@ fn detection(n: u32, salt: u32) -> Detection {
                 x: ((i * 7919 + salt * 31) % 1280) as f64 + 0.37 * (i % 3) as f64,
                 y: ((i * 104_729 + salt) % 960) as f64 + 0.81 * (i % 2) as f64,
                 degree: (i % 4) as u8,
+                x_mm: None,
+                y_mm: None,
             })
             .collect(),
         ..Detection::default()

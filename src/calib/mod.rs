@@ -19,6 +19,7 @@
 
 pub mod model;
 
+use crate::recipe::detection::Detection;
 use crate::validate::Invalid;
 use model::{Camera, Pose};
 use serde::{Deserialize, Serialize};
@@ -393,6 +394,15 @@ impl Mapping {
                 let board = [c.centre[0] + t * d[0], c.centre[1] + t * d[1]];
                 Some(c.board_to_machine(board))
             }
+        }
+    }
+
+    /// Sets every node's `x_mm`, `y_mm` (left `None` for a pixel that maps nowhere).
+    pub fn fill_mm(&self, detection: &mut Detection) {
+        for n in &mut detection.nodes {
+            let mm = self.to_mm(n.x, n.y);
+            n.x_mm = mm.map(|m| m.0);
+            n.y_mm = mm.map(|m| m.1);
         }
     }
 

@@ -88,15 +88,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         })
     };
 
+    let mapping = config.mapping()?;
     let sinks: Vec<Box<dyn Sink>> = vec![
-        Box::new(LinkSink::new(SerialSink::start(
-            &config.serial,
-            &config.mapping()?,
-        )?)),
+        Box::new(LinkSink::new(SerialSink::start(&config.serial, &mapping)?)),
         Box::new(OverlaySink::new(&args.overlay, 1)),
     ];
     let stop = crate::daemon::stop_on_signal(Notifier::default())?;
-    let stats = serve(&config, Box::new(source), sinks, Notifier::default(), stop)?;
+    let stats = serve(
+        &config,
+        &mapping,
+        Box::new(source),
+        sinks,
+        Notifier::default(),
+        stop,
+    )?;
 
     controller_stop.store(true, Ordering::Relaxed);
     let sim = controller

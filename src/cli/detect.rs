@@ -37,6 +37,7 @@ pub struct Args {
 pub fn main(args: Args) -> anyhow::Result<()> {
     let config = Config::load_or_default(args.config.as_ref())?;
     let mut detector = recipe::detector(&config.recipe, args.recipe.as_deref())?;
+    let mapping = config.mapping()?.current();
     if let Some(dir) = &args.stages {
         std::fs::create_dir_all(dir).map_err(|e| {
             crate::input_error(format!(
@@ -62,7 +63,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             ..Trace::default()
         };
         let started = Instant::now();
-        let detection = detector.detect(&gray, &mut trace);
+        if let Err(e) = mapping.check_image_size(gray.width(), gray.height()) {
+            failures.push(crate::input_error(format!("{}: {e}", path.display())));
+            continue;
+        }
+        let mut detection = detector.detect(&gray, &mut trace);
+        mapping.fill_mm(&mut detection);
         let total_ms = started.elapsed().as_secs_f64() * 1e3;
 
         let mut object = serde_json::to_value(&detection)?;

@@ -47,7 +47,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             looping: args.looping,
         },
     )?;
-    let sinks = crate::daemon::sinks_from_config(&config)?;
-    crate::daemon::serve(&config, Box::new(source), sinks, notifier, stop)?;
+    let mapping = config.mapping()?;
+    let sinks = crate::daemon::sinks_from_config(&config, &mapping)?;
+    crate::daemon::serve(&config, &mapping, Box::new(source), sinks, notifier, stop)?;
     Ok(())
 }

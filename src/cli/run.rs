@@ -16,8 +16,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from(crate::daemon::config::DEFAULT_PATH));
     let config = Config::load(&path)?;
     // A calibration for another image size would map every node wrongly: refuse it now.
-    config
-        .mapping()?
+    let mapping = config.mapping()?;
+    mapping
         .current()
         .check_image_size(config.camera.width, config.camera.height)
         .map_err(|e| crate::input_error(format!("{}: {e}", path.display())))?;
@@ -25,7 +25,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let notifier = crate::daemon::notify::Notifier::from_env()?;
     let stop = crate::daemon::stop_on_signal(notifier.clone())?;
     let camera = crate::source::camera::Camera::open_waiting(&config.camera)?;
-    let sinks = crate::daemon::sinks_from_config(&config)?;
-    crate::daemon::serve(&config, Box::new(camera), sinks, notifier, stop)?;
+    let sinks = crate::daemon::sinks_from_config(&config, &mapping)?;
+    crate::daemon::serve(&config, &mapping, Box::new(camera), sinks, notifier, stop)?;
     Ok(())
 }

@@ -8,11 +8,13 @@ pub mod notify;
 pub mod pipeline;
 pub mod stats;
 
+use crate::calib::SharedMapping;
 use crate::daemon::config::Config;
 use crate::daemon::notify::Notifier;
 use crate::daemon::pipeline::{Observer, Pipeline, TestHooks};
 use crate::daemon::stats::Stats;
 use crate::link::SerialSink;
+use crate::recipe::detection::{Detect, Detection, Trace};
 use crate::sink::{JsonSink, LinkSink, OverlaySink, Sink};
 use crate::source::Source;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -46,13 +48,17 @@ pub fn stop_on_signal(notifier: Notifier) -> anyhow::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-/// The sinks the config asks for, in the order they receive each result.
-pub fn sinks_from_config(config: &Config) -> anyhow::Result<Vec<Box<dyn Sink>>> {
+/// The sinks the config asks for, in the order they receive each result. `mapping` is the
+/// one [`Config::mapping`] made, shared with [`serve`].
+pub fn sinks_from_config(
+    config: &Config,
+    mapping: &SharedMapping,
+) -> anyhow::Result<Vec<Box<dyn Sink>>> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
     if config.serial.enabled() {
         sinks.push(Box::new(LinkSink::new(SerialSink::start(
             &config.serial,
-            &config.mapping()?,
+            mapping,
         )?)));
     }
     if !config.output.json.is_empty() {
@@ -69,8 +75,11 @@ pub fn sinks_from_config(config: &Config) -> anyhow::Result<Vec<Box<dyn Sink>>> 
 
 /// Runs `source` through the pipeline into `sinks` until the source ends or a signal arrives.
 /// `READY=1` goes out here: the source is open and the sinks (serial port included) are set up.
+/// Every node leaves the workers with its millimetres from `mapping` (at the block height in
+/// use when its frame was detected).
 pub fn serve(
     config: &Config,
+    mapping: &SharedMapping,
     source: Box<dyn Source>,
     sinks: Vec<Box<dyn Sink>>,
     notifier: Notifier,
@@ -81,7 +90,15 @@ pub fn serve(
     crate::recipe::detector(&recipe, None)?;
     let pipeline = Pipeline {
         config: config.pipeline.clone(),
-        make_detector: Box::new(move || crate::recipe::detector(&recipe, None)),
+        make_detector: {
+            let mapping = mapping.clone();
+            Box::new(move || {
+                Ok(Box::new(Mapped {
+                    detector: crate::recipe::detector(&recipe, None)?,
+                    mapping: mapping.clone(),
+                }) as Box<dyn Detect>)
+            })
+        },
         sinks,
         observer: Box::new(NotifyObserver(notifier.clone())),
         hooks: TestHooks::from_env(),
@@ -97,4 +114,19 @@ pub fn serve(
     notifier.stopping();
     log::info!("stopped: {}", stats.summary());
     Ok(stats)
+}
+
+/// A recipe's detector whose nodes carry their millimetres, so every sink (JSON lines, the
+/// overlay, the link) shows the same ones.
+struct Mapped {
+    detector: Box<dyn Detect>,
+    mapping: SharedMapping,
+}
+
+impl Detect for Mapped {
+    fn detect(&mut self, gray: &image::GrayImage, trace: &mut Trace) -> Detection {
+        let mut detection = self.detector.detect(gray, trace);
+        self.mapping.current().fill_mm(&mut detection);
+        detection
+    }
 }

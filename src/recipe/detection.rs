@@ -18,6 +18,12 @@ pub struct Node {
     /// Number of walls that meet here (3 at a regular junction); 0 when the recipe does not know.
     #[serde(default)]
     pub degree: u8,
+    /// Machine millimetres of the node on the block's top face, filled from the calibration
+    /// after detection ([`crate::calib::Mapping::fill_mm`]); absent before that.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y_mm: Option<f64>,
 }
 
 /// One wall, between two nodes given by id.

@@ -30,7 +30,7 @@ pub const NODE: Rgb<u8> = Rgb([255, 0, 0]);
 /// let det = Detection {
 ///     width: 7, height: 3,
 ///     segments: vec![Segment { x1: 0.0, y1: 0.0, x2: 6.0, y2: 0.0 }],
-///     nodes: vec![Node { id: 0, x: 5.0, y: 2.0, degree: 3 }],
+///     nodes: vec![Node { id: 0, x: 5.0, y: 2.0, degree: 3, x_mm: None, y_mm: None }],
 ///     ..Detection::default()
 /// };
 /// let rgb = draw(&gray, &det);
@@ -123,18 +123,24 @@ mod tests {
                     x: 5.0,
                     y: 10.0,
                     degree: 3,
+                    x_mm: None,
+                    y_mm: None,
                 },
                 Node {
                     id: 3,
                     x: 35.0,
                     y: 10.0,
                     degree: 3,
+                    x_mm: None,
+                    y_mm: None,
                 },
                 Node {
                     id: 9,
                     x: 100.0,
                     y: -50.0,
                     degree: 1,
+                    x_mm: None,
+                    y_mm: None,
                 },
             ],
             edges: vec![

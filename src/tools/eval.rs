@@ -229,8 +229,8 @@ pub fn total<'a>(scores: impl IntoIterator<Item = &'a ImageScore>) -> ImageScore
 /// let detection = Detection {
 ///     width: 100, height: 100,
 ///     nodes: vec![
-///         Node { id: 7, x: 31.0, y: 50.0, degree: 0 },
-///         Node { id: 8, x: 70.0, y: 50.0, degree: 0 },
+///         Node { id: 7, x: 31.0, y: 50.0, degree: 0, x_mm: None, y_mm: None },
+///         Node { id: 8, x: 70.0, y: 50.0, degree: 0, x_mm: None, y_mm: None },
 ///     ],
 ///     edges: vec![Edge { a: 7, b: 8 }],
 ///     segments: vec![],
@@ -639,6 +639,8 @@ mod tests {
                     x: n.x,
                     y: n.y,
                     degree: n.degree,
+                    x_mm: None,
+                    y_mm: None,
                 })
                 .collect(),
             edges: truth
@@ -747,6 +749,8 @@ mod tests {
                 x: 120.0,
                 y: 120.0 + 20.0 * k as f64,
                 degree: 0,
+                x_mm: None,
+                y_mm: None,
             });
         }
         let s = score(&d, &truth);
@@ -789,6 +793,8 @@ mod tests {
                 x,
                 y,
                 degree: 0,
+                x_mm: None,
+                y_mm: None,
             });
         }
         d.nodes.push(Node {
@@ -796,6 +802,8 @@ mod tests {
             x: 2.0 + r + 0.5,
             y: 150.0,
             degree: 0,
+            x_mm: None,
+            y_mm: None,
         });
         let s = score(&d, &truth);
         assert_eq!(s.nodes_border_ignored, 3);

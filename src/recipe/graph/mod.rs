@@ -361,6 +361,8 @@ impl GraphDetector {
                     x,
                     y,
                     degree: deg.min(255) as u8,
+                    x_mm: None,
+                    y_mm: None,
                 });
             }
         }
