@@ -394,6 +394,8 @@ impl MapSnapshot {
                     x: n.x_px,
                     y: n.y_px,
                     degree: n.degree,
+                    x_mm: Some(n.x_mm),
+                    y_mm: Some(n.y_mm),
                 })
                 .collect(),
             edges: self.walls.iter().map(|w| Edge { a: w.a, b: w.b }).collect(),
