@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// What kind of frame (clean, paper, parallax, stretched, small_cells, large_cells, hd,
-    /// defects, backlit).
+    /// defects, backlit; ray-cast in 3D: 3d_above, 3d_table, 3d_deep, 3d_tilt, 3d_blur).
     #[arg(long)]
     pub preset: String,
     /// First seed; each seed is a different block, camera and lighting.
@@ -23,16 +23,33 @@ pub struct Args {
     /// files: the frames as a camera would deliver them at 30 frames/s, each with its truth.
     #[arg(long, value_name = "FORMAT")]
     pub recording: Option<String>,
+    /// Image size of a 3D preset, e.g. 640x480 (default 1280x960; the camera sees more of
+    /// the block, at the same scale).
+    #[arg(long, value_name = "WxH")]
+    pub size: Option<String>,
 }
 
 /// Frame spacing of synthetic recordings: a 30 frames/s camera.
 const FRAME_INTERVAL_US: u64 = 33_333;
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    if !crate::tools::synth::PRESETS.contains(&args.preset.as_str()) {
+    use crate::tools::synth::{scene3d, PRESETS};
+    let three_d = scene3d::PRESETS.contains(&args.preset.as_str());
+    if !three_d && !PRESETS.contains(&args.preset.as_str()) {
         // Same message as the library's, before any directory is created.
         crate::tools::synth::render(&args.preset, args.seed)?;
     }
+    let size = match &args.size {
+        None => None,
+        Some(_) if !three_d => {
+            return Err(crate::input_error(format!(
+                "--size: only the 3D presets ({}) take a size; `{}` has its own",
+                scene3d::PRESETS.join(", "),
+                args.preset
+            )))
+        }
+        Some(text) => Some(parse_size(text)?),
+    };
     if args.count == 0 {
         return Err(crate::input_error("--count: must be at least 1"));
     }
@@ -61,7 +78,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .checked_add(k)
             .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
         let started = std::time::Instant::now();
-        let (image, truth) = crate::tools::synth::render(&args.preset, seed)?;
+        let (image, truth) = if three_d {
+            scene3d::render(&args.preset, seed, size)?
+        } else {
+            crate::tools::synth::render(&args.preset, seed)?
+        };
         let render_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some((format, writer)) = recording.as_mut() {
             let frame = RawFrame {
@@ -102,4 +123,18 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         writer.finish()?;
     }
     Ok(())
+}
+
+/// `WxH` as two numbers; the renderer checks their range.
+fn parse_size(text: &str) -> anyhow::Result<[u32; 2]> {
+    let bad = || {
+        crate::input_error(format!(
+            "--size {text}: expected WIDTHxHEIGHT, e.g. 640x480"
+        ))
+    };
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok([
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    ])
 }

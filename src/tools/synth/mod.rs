@@ -24,6 +24,7 @@ mod camera;
 mod lattice;
 mod raster;
 mod rng;
+pub mod scene3d;
 pub mod sequence;
 
 use crate::tools::truth::{Truth, TruthEdge, TruthNode};
@@ -329,8 +330,9 @@ impl Params {
             }
             _ => {
                 return Err(crate::input_error(format!(
-                    "unknown synth preset `{preset}`; the presets are {}",
-                    PRESETS.join(", ")
+                    "unknown synth preset `{preset}`; the presets are {}, and in 3D {}",
+                    PRESETS.join(", "),
+                    scene3d::PRESETS.join(", ")
                 )))
             }
         }
@@ -340,6 +342,7 @@ impl Params {
 
 /// Renders frame `seed` of `preset` and its exact truth. The same preset and seed give the
 /// same bytes on every machine and version (the random numbers are our own, see `rng`).
+/// The 3D presets ([`scene3d::PRESETS`]) render at their default size here.
 ///
 /// ```
 /// let (image, truth) = honeycombd::tools::synth::render("small_cells", 3).unwrap();
@@ -348,6 +351,9 @@ impl Params {
 /// assert!(honeycombd::tools::synth::render("no_such_preset", 1).is_err());
 /// ```
 pub fn render(preset: &str, seed: u64) -> anyhow::Result<(GrayImage, Truth)> {
+    if scene3d::PRESETS.contains(&preset) {
+        return scene3d::render(preset, seed, None);
+    }
     Drawn::new(preset, seed, [0.0, 0.0])?.finish(None, 0)
 }
 
@@ -802,63 +808,11 @@ pub fn jpeg_roundtrip(image: &GrayImage, quality: u8) -> anyhow::Result<GrayImag
     Ok(image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)?.into_luma8())
 }
 
-/// The truth file: listed nodes (2 px inside the frame), their real degree, walls with both
-/// nodes listed, and the cell size from the median cell area near the centre.
+/// The truth file: the graph ([`TruthGraph`]) and everything sampled for the frame.
 fn make_truth(preset: &str, seed: u64, p: &Params, g: &Geometry) -> anyhow::Result<Truth> {
     let (w, h) = (f64::from(p.width), f64::from(p.height));
-    let mut degree = vec![0u8; g.top.len()];
-    for wall in g.lattice.walls.iter().filter(|w| !w.missing) {
-        degree[wall.a] += 1;
-        degree[wall.b] += 1;
-    }
+    let graph = TruthGraph::new(p.width, p.height, &g.top, &g.lattice);
     let round = |v: f64| (v * 1e4).round() / 1e4;
-    let mut id = vec![u32::MAX; g.top.len()];
-    let mut nodes = Vec::new();
-    for (n, q) in g.top.iter().enumerate() {
-        if q[0] >= 2.0 && q[0] <= w - 3.0 && q[1] >= 2.0 && q[1] <= h - 3.0 {
-            id[n] = nodes.len() as u32;
-            nodes.push(TruthNode {
-                id: id[n],
-                x: round(q[0]),
-                y: round(q[1]),
-                degree: degree[n],
-            });
-        }
-    }
-    let edges = g
-        .lattice
-        .walls
-        .iter()
-        .filter(|wall| !wall.missing && id[wall.a] != u32::MAX && id[wall.b] != u32::MAX)
-        .map(|wall| TruthEdge {
-            a: id[wall.a],
-            b: id[wall.b],
-        })
-        .collect();
-
-    // Median area of the cells whose centre is nearest the image centre.
-    let centre = [(w - 1.0) / 2.0, (h - 1.0) / 2.0];
-    let mut near: Vec<(f64, f64)> = g
-        .lattice
-        .cells
-        .iter()
-        .map(|cell| {
-            let c = centroid(&g.top, cell);
-            let mut area = 0.0;
-            for i in 0..6 {
-                let (a, b) = (g.top[cell[i]], g.top[cell[(i + 1) % 6]]);
-                area += a[0] * b[1] - b[0] * a[1];
-            }
-            ((c[0] - centre[0]).hypot(c[1] - centre[1]), area.abs() / 2.0)
-        })
-        .collect();
-    near.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let radius = 0.25 * w.min(h);
-    let count = near.iter().take_while(|c| c.0 <= radius).count().max(7);
-    let mut areas: Vec<f64> = near.iter().take(count).map(|c| c.1).collect();
-    areas.sort_by(f64::total_cmp);
-    let median = areas[areas.len() / 2];
-
     let mut params = serde_json::to_value(p)?;
     let missing: Vec<[f64; 2]> = g
         .lattice
@@ -891,10 +845,83 @@ fn make_truth(preset: &str, seed: u64, p: &Params, g: &Geometry) -> anyhow::Resu
         height: p.height,
         preset: preset.to_string(),
         seed,
-        cell_size_px: round((2.0 * median / 3f64.sqrt()).sqrt()),
+        cell_size_px: graph.cell_size_px,
         wall_px: round(p.wall_px),
-        nodes,
-        edges,
+        nodes: graph.nodes,
+        edges: graph.edges,
         params,
     })
+}
+
+/// The graph part of a truth file: listed nodes (2 px inside the frame), their real degree,
+/// walls with both nodes listed, and the cell size from the median cell area near the centre.
+pub(crate) struct TruthGraph {
+    pub nodes: Vec<TruthNode>,
+    pub edges: Vec<TruthEdge>,
+    pub cell_size_px: f64,
+    /// The truth id of each lattice node, `u32::MAX` for nodes not listed.
+    pub ids: Vec<u32>,
+}
+
+impl TruthGraph {
+    /// `top` holds the image position of every lattice node.
+    pub(crate) fn new(width: u32, height: u32, top: &[[f64; 2]], lattice: &Lattice) -> TruthGraph {
+        let (w, h) = (f64::from(width), f64::from(height));
+        let mut degree = vec![0u8; top.len()];
+        for wall in lattice.walls.iter().filter(|w| !w.missing) {
+            degree[wall.a] += 1;
+            degree[wall.b] += 1;
+        }
+        let round = |v: f64| (v * 1e4).round() / 1e4;
+        let mut ids = vec![u32::MAX; top.len()];
+        let mut nodes = Vec::new();
+        for (n, q) in top.iter().enumerate() {
+            if q[0] >= 2.0 && q[0] <= w - 3.0 && q[1] >= 2.0 && q[1] <= h - 3.0 {
+                ids[n] = nodes.len() as u32;
+                nodes.push(TruthNode {
+                    id: ids[n],
+                    x: round(q[0]),
+                    y: round(q[1]),
+                    degree: degree[n],
+                });
+            }
+        }
+        let edges = lattice
+            .walls
+            .iter()
+            .filter(|wall| !wall.missing && ids[wall.a] != u32::MAX && ids[wall.b] != u32::MAX)
+            .map(|wall| TruthEdge {
+                a: ids[wall.a],
+                b: ids[wall.b],
+            })
+            .collect();
+
+        // Median area of the cells whose centre is nearest the image centre.
+        let centre = [(w - 1.0) / 2.0, (h - 1.0) / 2.0];
+        let mut near: Vec<(f64, f64)> = lattice
+            .cells
+            .iter()
+            .map(|cell| {
+                let c = centroid(top, cell);
+                let mut area = 0.0;
+                for i in 0..6 {
+                    let (a, b) = (top[cell[i]], top[cell[(i + 1) % 6]]);
+                    area += a[0] * b[1] - b[0] * a[1];
+                }
+                ((c[0] - centre[0]).hypot(c[1] - centre[1]), area.abs() / 2.0)
+            })
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let radius = 0.25 * w.min(h);
+        let count = near.iter().take_while(|c| c.0 <= radius).count().max(7);
+        let mut areas: Vec<f64> = near.iter().take(count).map(|c| c.1).collect();
+        areas.sort_by(f64::total_cmp);
+        let median = areas[areas.len() / 2];
+        TruthGraph {
+            nodes,
+            edges,
+            cell_size_px: round((2.0 * median / 3f64.sqrt()).sqrt()),
+            ids,
+        }
+    }
 }
