@@ -26,10 +26,10 @@
 //!    [`Detect`](recipe::Detect) on it;
 //! 4. the ordering stage of the pipeline puts the results back in frame order as
 //!    [`FrameResult`](sink::FrameResult)s and hands each to every [`Sink`](sink::Sink);
-//! 5. [`LinkSink`](sink::LinkSink) passes it to the serial link's own thread
-//!    ([`link::SerialSink`]), which maps pixels to table millimetres ([`calib`]) and delivers
-//!    them over the protocol of [`link::protocol`]; [`JsonSink`](sink::JsonSink) and
-//!    [`OverlaySink`](sink::OverlaySink) write files.
+//! 5. [`LinkSink`](sink::LinkSink) passes each new version of the block map ([`map`]) to the
+//!    serial link's own thread ([`link::SerialSink`]), which delivers it whole once and then
+//!    as changes over protocol version 2 ([`link::protocol`], [`link::mapwire`]);
+//!    [`JsonSink`](sink::JsonSink) and [`OverlaySink`](sink::OverlaySink) write files.
 //!
 //! [`daemon`] assembles this from the config ([`daemon::config`]) for `run`, `replay` and
 //! `demo`, with systemd notification and logging; [`tools`] holds what works around

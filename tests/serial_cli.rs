@@ -2,14 +2,20 @@
 //! ptys, their `--json` output checked node by node, and their errors on bad input.
 
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+use honeycombd::link::sim::testmap;
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
-use honeycombd::recipe::detection::{Detection, Node};
+use honeycombd::map::MapUpdate;
 use serialport::SerialPort;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+
+/// The default calibration, shared as the daemon shares it with its workers.
+fn mapping() -> SharedMapping {
+    SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap())
+}
 
 const BIN: &str = env!("CARGO_BIN_EXE_honeycombd");
 
@@ -46,7 +52,7 @@ fn watchdog(child: &std::process::Child) {
 }
 
 #[test]
-fn controller_sim_prints_one_json_line_per_result() {
+fn controller_sim_prints_one_json_line_per_map_version() {
     let daemon = pty_pair().unwrap();
     let controller = pty_pair().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
@@ -62,60 +68,58 @@ fn controller_sim_prints_one_json_line_per_result() {
     let config = SerialConfig {
         port: daemon.path.to_string_lossy().into_owned(),
         ack_timeout_ms: 50,
-        max_rate_hz: 0.0,
         reopen_min_ms: 10,
         ..SerialConfig::default()
     };
-    let mapping = Mapping::new(&CalibrationConfig {
-        mm_per_px: 0.25,
-        origin_mm: [100.0, 50.0],
-        ..CalibrationConfig::default()
-    })
-    .unwrap();
-    let sink = SerialSink::start(&config, &SharedMapping::new(mapping)).unwrap();
-    let detection = Detection {
-        nodes: (0..150)
-            .map(|i| Node {
-                id: i * 2,
-                x: i as f64 * 3.3,
-                y: 700.0 - i as f64 * 1.7,
-                degree: 3,
-                x_mm: None,
-                y_mm: None,
-            })
-            .collect(),
-        ..Detection::default()
-    };
-    sink.offer(41, 123_456, &detection);
+    let sink = SerialSink::start(&config, &mapping()).unwrap();
+    let v1 = testmap::honeycomb(5, 300, 9);
+    let v2 = testmap::evolve(&v1, &mut testmap::Rng(4));
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
-    sink.offer(42, 123_999, &Detection::default());
-    let second = lines.next().unwrap().unwrap();
+    let mut got = Vec::new();
+    for snapshot in [&v1, &v2] {
+        sink.offer_map(&MapUpdate {
+            snapshot: Arc::new(snapshot.clone()),
+            delta: None,
+        });
+        got.push(lines.next().unwrap().unwrap());
+    }
     let _ = child.kill();
     let _ = child.wait();
     drop(sink);
     stop.store(true, Ordering::Relaxed);
     line.join().unwrap();
 
-    let v: serde_json::Value = serde_json::from_str(&first).unwrap();
-    assert_eq!(v["frame"], 41);
-    assert_eq!(v["timestamp_us"], 123_456);
-    assert!(v["seq"].is_u64());
-    let nodes = v["nodes"].as_array().unwrap();
-    assert_eq!(nodes.len(), 150);
-    for (got, sent) in nodes.iter().zip(&detection.nodes) {
-        assert_eq!(got["id"], sent.id);
-        assert_eq!(got["degree"], 3);
-        let x = got["x_mm"].as_f64().unwrap();
-        let y = got["y_mm"].as_f64().unwrap();
-        assert!((x - (100.0 + 0.25 * sent.x)).abs() <= 0.005 + 1e-9, "{got}");
-        assert!((y - (50.0 + 0.25 * sent.y)).abs() <= 0.005 + 1e-9, "{got}");
+    for (line, sent) in got.iter().zip([&v1, &v2]) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(
+            (v["map"].as_u64(), v["version"].as_u64()),
+            (Some(5), Some(sent.version as u64))
+        );
+        let nodes = v["nodes"].as_array().unwrap();
+        assert_eq!(nodes.len(), sent.nodes.len());
+        for (got, sent) in nodes.iter().zip(&sent.nodes) {
+            assert_eq!(
+                (got["id"].as_u64(), got["degree"].as_u64()),
+                (Some(sent.id as u64), Some(sent.degree as u64))
+            );
+            let x = got["x_mm"].as_f64().unwrap();
+            let y = got["y_mm"].as_f64().unwrap();
+            assert!((x - sent.x_mm).abs() <= 0.005 + 1e-9, "{got}");
+            assert!((y - sent.y_mm).abs() <= 0.005 + 1e-9, "{got}");
+        }
+        let walls: Vec<(u64, u64)> = v["walls"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| (w["a"].as_u64().unwrap(), w["b"].as_u64().unwrap()))
+            .collect();
+        let want: Vec<(u64, u64)> = sent
+            .walls
+            .iter()
+            .map(|w| (w.a as u64, w.b as u64))
+            .collect();
+        assert_eq!(walls, want);
     }
-    let v: serde_json::Value = serde_json::from_str(&second).unwrap();
-    assert_eq!(
-        (v["frame"].as_u64(), v["nodes"].as_array().map(Vec::len)),
-        (Some(42), Some(0))
-    );
     drop((daemon.hold, controller.hold));
 }
 

@@ -1,27 +1,37 @@
 //! Property tests of the frame decoder: arbitrary bytes never make it panic, hang or hold more
 //! than one frame's worth of memory, and valid frames mixed with garbage come out exactly.
 
+use honeycombd::link::mapwire::{decode_change, decode_map};
 use honeycombd::link::protocol::{
-    encode, split_result, CameraState, Decoder, Frame, Message, Mode, Status, WireNode,
+    encode, CameraState, Decoder, Frame, MapChunk, Message, Mode, Status, MAX_CHUNK_DATA,
     MAX_WIRE_FRAME,
 };
 use proptest::prelude::*;
 
 fn message() -> impl Strategy<Value = Message> {
-    let node = (any::<u32>(), any::<i32>(), any::<i32>(), any::<u8>())
-        .prop_map(|(id, x, y, degree)| WireNode { id, x, y, degree });
     prop_oneof![
         (
-            any::<u64>(),
-            any::<u64>(),
-            prop::collection::vec(node, 0..200)
+            any::<u32>(),
+            1u32..,
+            any::<u32>(),
+            prop::collection::vec(any::<u8>(), 1..=MAX_CHUNK_DATA),
+            any::<u32>()
         )
-            .prop_map(|(frame, t, nodes)| Message::Nodes(
-                split_result(frame, t, &nodes).pop().unwrap()
-            )),
+            .prop_map(|(map_id, version, crc, data, extra)| {
+                let offset = extra % 5000;
+                Message::Map(MapChunk {
+                    map_id,
+                    version,
+                    base: crc % version,
+                    body_len: offset + data.len() as u32 + extra % 7,
+                    body_crc: crc,
+                    offset,
+                    data,
+                })
+            }),
         (any::<u16>(), ".{0,40}").prop_map(|(code, text)| Message::Error { code, text }),
         ".{0,20}".prop_map(|v| Message::Hello {
-            protocol: 1,
+            protocol: 2,
             unit_um: 10,
             daemon_version: v
         }),
@@ -29,14 +39,19 @@ fn message() -> impl Strategy<Value = Message> {
             any::<u32>(),
             any::<u32>(),
             any::<u32>(),
-            any::<u32>(),
+            any::<i32>(),
             any::<bool>()
         )
-            .prop_map(|(a, b, c, d, on_request)| Message::Status(Status {
+            .prop_map(|(a, b, c, h, on_request)| Message::Status(Status {
                 fps_in_centi: a,
                 fps_out_centi: b,
                 drops: c,
-                superseded: d,
+                low_confidence: a ^ b,
+                map_id: b,
+                version: c,
+                delivered: a,
+                skipped: c,
+                block_height_um: h,
                 camera: CameraState::Stalled,
                 mode: if on_request {
                     Mode::OnRequest
@@ -48,7 +63,17 @@ fn message() -> impl Strategy<Value = Message> {
         any::<u16>().prop_map(|seq| Message::Nak { seq }),
         Just(Message::Request),
         any::<u32>().prop_map(|token| Message::Ping { token }),
+        any::<i32>().prop_map(|height_um| Message::Height { height_um }),
     ]
+}
+
+proptest! {
+    /// Map bodies from a damaged or hostile sender: errors, never a panic or a huge allocation.
+    #[test]
+    fn arbitrary_bodies_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..3000)) {
+        let _ = decode_map(1, 1, &bytes);
+        let _ = decode_change(&bytes);
+    }
 }
 
 proptest! {

@@ -1,24 +1,32 @@
 //! The serial link over real kernel pseudo-terminals: the daemon's `SerialSink` on one end, the
-//! reference controller on the other, with noise, silence and a vanishing port in between.
+//! reference controller on the other, with noise, silence, garbage and a vanishing port in
+//! between. Every test checks the map the controller holds against the daemon's, version by
+//! version.
 
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+use honeycombd::link::line::{Line, LineOptions};
+use honeycombd::link::mapwire::WireMap;
 use honeycombd::link::protocol::{CameraState, Message, Mode};
-use honeycombd::link::sim::{self, CompleteResult, Controller, Event, SimOptions, SimStats};
-use honeycombd::link::{pty_pair, LinkState, LinkStats, PtyPair, SerialConfig, SerialSink};
-use honeycombd::recipe::detection::{Detection, Node};
+use honeycombd::link::sim::{self, testmap, Controller, Event, SimOptions, SimStats};
+use honeycombd::link::{pty_pair, LinkState, PtyPair, SerialConfig, SerialSink, StatusInput};
+use honeycombd::map::{MapSnapshot, MapUpdate};
 use serialport::SerialPort;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+/// The default calibration, shared as the daemon shares it with its workers.
+fn mapping() -> SharedMapping {
+    SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap())
+}
 
 fn config(port: &str) -> SerialConfig {
     SerialConfig {
         port: port.to_string(),
         ack_timeout_ms: 40,
         retries: 8,
-        max_rate_hz: 0.0,
         status_interval_ms: 100,
         reopen_min_ms: 10,
         reopen_max_ms: 50,
@@ -26,85 +34,69 @@ fn config(port: &str) -> SerialConfig {
     }
 }
 
-fn calibration() -> SharedMapping {
-    SharedMapping::new(
-        Mapping::new(&CalibrationConfig {
-            mm_per_px: 0.05,
-            origin_mm: [10.0, -5.0],
-            ..CalibrationConfig::default()
-        })
-        .unwrap(),
-    )
+fn offer(sink: &SerialSink, s: &MapSnapshot) {
+    sink.offer_map(&MapUpdate {
+        snapshot: Arc::new(s.clone()),
+        delta: None,
+    });
 }
 
-/// A detection with `n` nodes at irregular sub-pixel positions.
-fn detection(n: u32, salt: u32) -> Detection {
-    Detection {
-        width: 1280,
-        height: 960,
-        nodes: (0..n)
-            .map(|i| Node {
-                id: i,
-                x: ((i * 7919 + salt * 31) % 1280) as f64 + 0.37 * (i % 3) as f64,
-                y: ((i * 104_729 + salt) % 960) as f64 + 0.81 * (i % 2) as f64,
-                degree: (i % 4) as u8,
-                x_mm: None,
-                y_mm: None,
-            })
-            .collect(),
-        ..Detection::default()
+/// Versions 1..=n of one map, starting from a honeycomb of `nodes` nodes.
+fn versions(map_id: u32, nodes: usize, n: usize, seed: u64) -> Vec<MapSnapshot> {
+    let mut rng = testmap::Rng(seed);
+    let mut out = vec![testmap::honeycomb(map_id, nodes, seed)];
+    while out.len() < n {
+        let next = testmap::evolve(out.last().unwrap(), &mut rng);
+        out.push(next);
     }
+    out
 }
 
-/// The reference controller on its own thread, collecting complete results.
+/// The reference controller on its own thread, recording each map version it completes.
 struct SimThread {
     stop: Arc<AtomicBool>,
-    results: Arc<Mutex<Vec<CompleteResult>>>,
-    /// Every intact frame's message, in order.
-    messages: Arc<Mutex<Vec<Message>>>,
-    thread: Option<JoinHandle<SimStats>>,
+    maps: Arc<Mutex<Vec<(WireMap, bool)>>>,
+    thread: Option<JoinHandle<Controller>>,
 }
 
 impl SimThread {
     fn start(mut port: Box<dyn SerialPort>, options: SimOptions) -> SimThread {
         let stop = Arc::new(AtomicBool::new(false));
-        let results = Arc::new(Mutex::new(Vec::new()));
-        let messages = Arc::new(Mutex::new(Vec::new()));
+        let maps = Arc::new(Mutex::new(Vec::new()));
         let thread = {
-            let (stop, results) = (Arc::clone(&stop), Arc::clone(&results));
-            let messages = Arc::clone(&messages);
+            let (stop, maps) = (Arc::clone(&stop), Arc::clone(&maps));
             std::thread::spawn(move || {
-                sim::run_controller(port.as_mut(), &options, &stop, |event| match event {
-                    Event::Result(r) => results.lock().unwrap().push(r.clone()),
-                    Event::Frame(f) => messages.lock().unwrap().push(f.message.clone()),
-                    _ => {}
+                let c = Controller::new(options);
+                sim::run_with(port.as_mut(), c, &stop, |event| {
+                    if let Event::Map { map, whole } = event {
+                        maps.lock().unwrap().push((map.clone(), whole))
+                    }
                 })
                 .expect("controller port works")
             })
         };
         SimThread {
             stop,
-            results,
-            messages,
+            maps,
             thread: Some(thread),
         }
     }
 
-    fn results(&self) -> Vec<CompleteResult> {
-        self.results.lock().unwrap().clone()
+    fn maps(&self) -> Vec<(WireMap, bool)> {
+        self.maps.lock().unwrap().clone()
     }
 
-    fn wait_for(&self, count: usize, limit: Duration) -> Vec<CompleteResult> {
-        let end = Instant::now() + limit;
-        while Instant::now() < end && self.results.lock().unwrap().len() < count {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        self.results()
+    /// Waits until the controller holds `want`.
+    fn wait_for(&self, want: &MapSnapshot, limit: Duration) -> bool {
+        let want = WireMap::from_snapshot(want);
+        wait_until(limit, || {
+            self.maps.lock().unwrap().last().map(|m| &m.0) == Some(&want)
+        })
     }
 
     fn stop(mut self) -> SimStats {
         self.stop.store(true, Ordering::Relaxed);
-        self.thread.take().unwrap().join().unwrap()
+        self.thread.take().unwrap().join().unwrap().stats
     }
 }
 
@@ -119,74 +111,56 @@ fn wait_until(limit: Duration, mut done: impl FnMut() -> bool) -> bool {
     done()
 }
 
-/// Checks every node of `got` against the detection it came from, through the calibration.
-fn assert_same_nodes(got: &CompleteResult, sent: &Detection) {
-    let cal = calibration().current();
-    assert_eq!(got.nodes.len(), sent.nodes.len(), "frame {}", got.frame);
-    for (g, s) in got.nodes.iter().zip(&sent.nodes) {
-        let (x, y) = cal.to_mm(s.x, s.y).unwrap();
-        assert_eq!((g.id, g.degree), (s.id, s.degree));
+/// Offers every version, each once the controller holds the one before, and checks that the
+/// controller got each exactly once, in order, equal to the daemon's.
+fn offer_and_check(sink: &SerialSink, sim: &SimThread, all: &[MapSnapshot]) {
+    for s in all {
+        offer(sink, s);
         assert!(
-            (g.x_mm() - x).abs() <= 0.005 + 1e-9 && (g.y_mm() - y).abs() <= 0.005 + 1e-9,
-            "node {}: got ({}, {}) mm, sent ({x}, {y}) mm",
-            s.id,
-            g.x_mm(),
-            g.y_mm()
-        );
-    }
-}
-
-/// Offers results one after another, each once the previous was acknowledged, and checks that
-/// the controller got exactly them, whole, in order.
-fn offer_and_check(sink: &SerialSink, sim: &SimThread, count: u32, nodes: u32) -> LinkStats {
-    let mut sent = Vec::new();
-    for i in 0..count {
-        let d = detection(nodes, i);
-        let acked_before = sink.stats().acked;
-        sink.offer(100 + i as u64, 1_000_000 + i as u64 * 33_333, &d);
-        sent.push(d);
-        assert!(
-            wait_until(Duration::from_secs(10), || sink.stats().acked
-                > acked_before),
-            "result {i} not acknowledged: {:?}",
+            sim.wait_for(s, Duration::from_secs(20)),
+            "map {} v{} not delivered: {:?}",
+            s.map_id,
+            s.version,
             sink.stats()
         );
     }
-    let got = sim.wait_for(count as usize, Duration::from_secs(2));
-    let frames: Vec<u64> = got.iter().map(|r| r.frame).collect();
-    let want: Vec<u64> = (0..count as u64).map(|i| 100 + i).collect();
-    assert_eq!(frames, want, "lost or duplicated results");
-    for (i, (g, s)) in got.iter().zip(&sent).enumerate() {
-        assert_eq!(g.timestamp_us, 1_000_000 + i as u64 * 33_333);
-        assert_same_nodes(g, s);
+    let got: Vec<u32> = sim.maps().iter().map(|(m, _)| m.version).collect();
+    let want: Vec<u32> = all.iter().map(|s| s.version).collect();
+    assert_eq!(got, want, "versions lost or repeated");
+    for ((m, _), s) in sim.maps().iter().zip(all) {
+        assert_eq!(*m, WireMap::from_snapshot(s));
     }
-    sink.stats()
 }
 
 #[test]
-fn round_trip_compares_every_node() {
+fn whole_map_then_changes_arrive_intact() {
     let pty = pty_pair().unwrap();
     let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
-    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &calibration()).unwrap();
-    // 500 nodes is seven chunks; 0 nodes is one empty chunk.
-    let stats = offer_and_check(&sink, &sim, 3, 500);
-    assert_eq!(stats.state, LinkState::Connected);
-    let acked = stats.acked;
-    sink.offer(7, 8, &detection(0, 0));
-    assert!(wait_until(Duration::from_secs(5), || sink.stats().acked > acked));
+    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &mapping()).unwrap();
+    let all = versions(3, 600, 12, 1);
+    offer_and_check(&sink, &sim, &all);
+    let whole: Vec<bool> = sim.maps().iter().map(|m| m.1).collect();
+    assert_eq!(whole.iter().filter(|w| **w).count(), 1, "{whole:?}");
+    assert!(whole[0]);
+    // A new block: a new map id goes whole.
+    let other = testmap::honeycomb(4, 50, 2);
+    offer(&sink, &other);
+    assert!(sim.wait_for(&other, Duration::from_secs(5)));
+    assert!(sim.maps().last().unwrap().1);
     let stats = sink.shutdown();
     let sim_stats = sim.stop();
     assert_eq!(stats.retransmits, 0, "{stats:?}");
+    assert_eq!((stats.delivered, stats.skipped), (13, 0), "{stats:?}");
     assert_eq!(
-        (sim_stats.damaged, sim_stats.seq_gaps),
-        (0, 0),
+        (sim_stats.damaged, sim_stats.seq_gaps, sim_stats.requests),
+        (0, 0, 0),
         "{sim_stats:?}"
     );
     drop(pty.hold);
 }
 
 #[test]
-fn damaged_acks_are_retransmitted_without_duplicates() {
+fn lost_and_damaged_acks_neither_lose_nor_repeat_a_version() {
     let pty = pty_pair().unwrap();
     let options = SimOptions {
         drop_acks_percent: 10.0,
@@ -195,120 +169,85 @@ fn damaged_acks_are_retransmitted_without_duplicates() {
         ..SimOptions::default()
     };
     let sim = SimThread::start(Box::new(pty.controller), options);
-    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &calibration()).unwrap();
-    let stats = offer_and_check(&sink, &sim, 15, 120);
-    drop(sink);
+    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &mapping()).unwrap();
+    offer_and_check(&sink, &sim, &versions(1, 800, 15, 3));
+    let stats = sink.shutdown();
     let sim_stats = sim.stop();
     assert!(
-        stats.retransmits > 0 && sim_stats.repeats > 0,
+        stats.retransmits > 0 && sim_stats.duplicate_chunks > 0,
         "{stats:?} {sim_stats:?}"
     );
     assert!(stats.rx_errors > 0, "corrupt ACKs not seen: {stats:?}");
-    assert_eq!(stats.failed, 0, "{stats:?}");
+    assert_eq!(
+        sim_stats.whole_maps, 1,
+        "a transfer restarted: {sim_stats:?}"
+    );
 }
 
-/// Copies bytes between two pty pairs, flipping random bits on the daemon → controller side.
-fn noisy_line(
-    mut daemon_side: serialport::TTYPort,
-    mut controller_side: serialport::TTYPort,
-    one_in: u64,
-    stop: Arc<AtomicBool>,
-) -> JoinHandle<u64> {
-    std::thread::spawn(move || {
-        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
-        let mut flips = 0;
-        let mut buf = [0u8; 4096];
-        daemon_side.set_timeout(Duration::from_millis(2)).unwrap();
-        controller_side
-            .set_timeout(Duration::from_millis(2))
-            .unwrap();
-        while !stop.load(Ordering::Relaxed) {
-            if let Ok(n) = daemon_side.read(&mut buf) {
-                for b in &mut buf[..n] {
-                    rng = rng.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
-                    if (rng >> 33) % one_in == 0 {
-                        *b ^= 1 << ((rng >> 20) % 8);
-                        flips += 1;
-                    }
-                }
-                controller_side.write_all(&buf[..n]).unwrap();
-            }
-            if let Ok(n) = controller_side.read(&mut buf) {
-                daemon_side.write_all(&buf[..n]).unwrap();
-            }
-        }
-        flips
-    })
+/// A short version of `benches/line.sh`: both directions noisy, and one byte in 997 damaged
+/// on the way to the controller. Every version arrives, once, intact, and no transfer starts
+/// again from its first byte.
+#[test]
+fn noisy_line_both_ways_delivers_every_version_once() {
+    for (rate, nth) in [(1e-3, 0), (0.0, 997)] {
+        let daemon = pty_pair().unwrap();
+        let controller = pty_pair().unwrap();
+        let line = Line::start(
+            daemon.controller,
+            controller.controller,
+            LineOptions {
+                error_rate_down: rate,
+                error_rate_up: rate,
+                every_nth_down: nth,
+                seed: 11,
+                ..LineOptions::default()
+            },
+        )
+        .unwrap();
+        let sim = SimThread::start(Box::new(controller.hold), SimOptions::default());
+        let sink = SerialSink::start(&config(daemon.path.to_str().unwrap()), &mapping()).unwrap();
+        offer_and_check(&sink, &sim, &versions(2, 2000, 10, 5));
+        let stats = sink.shutdown();
+        let sim_stats = sim.stop();
+        let line_stats = line.stop();
+        assert!(line_stats.damaged_down > 0, "{line_stats:?}");
+        assert!(
+            sim_stats.damaged > 0 && stats.retransmits > 0,
+            "{stats:?} {sim_stats:?}"
+        );
+        assert_eq!(sim_stats.whole_maps, 1, "{sim_stats:?}");
+        assert!(stats.chunk_size < 1000 || nth == 0, "{stats:?}");
+        drop(daemon.hold);
+    }
 }
 
 #[test]
-fn corrupted_line_gets_nak_and_resend_nothing_lost_or_duplicated() {
-    let daemon_pty = pty_pair().unwrap();
-    let controller_pty = pty_pair().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let line = noisy_line(
-        daemon_pty.controller,
-        controller_pty.controller,
-        2500,
-        Arc::clone(&stop),
-    );
-    let sim = SimThread::start(Box::new(controller_pty.hold), SimOptions::default());
-    let sink =
-        SerialSink::start(&config(daemon_pty.path.to_str().unwrap()), &calibration()).unwrap();
-    let stats = offer_and_check(&sink, &sim, 15, 150);
-    drop(sink);
-    let sim_stats = sim.stop();
-    stop.store(true, Ordering::Relaxed);
-    let flips = line.join().unwrap();
-    assert!(flips > 0);
-    assert!(
-        sim_stats.damaged > 0 && sim_stats.naks_sent > 0,
-        "{sim_stats:?}"
-    );
-    assert!(stats.naks > 0 && stats.retransmits > 0, "{stats:?}");
-    assert_eq!(stats.failed, 0, "{stats:?}");
-    drop(daemon_pty.hold);
-}
-
-#[test]
-fn silent_controller_keeps_memory_bounded_and_counts_superseded() {
+fn silent_controller_keeps_memory_bounded_and_gets_the_newest_map_later() {
     let pty = pty_pair().unwrap();
     let cfg = SerialConfig {
         retries: 2,
         ack_timeout_ms: 10,
         ..config(pty.path.to_str().unwrap())
     };
-    let sink = SerialSink::start(&cfg, &calibration()).unwrap();
-    let offers = 3000u64;
-    let d = detection(300, 1);
-    for i in 0..offers {
-        sink.offer(i, i * 1000, &d);
+    let sink = SerialSink::start(&cfg, &mapping()).unwrap();
+    let all = versions(1, 200, 300, 8);
+    for s in &all {
+        offer(&sink, s);
     }
-    let stats = sink.stats();
-    // At most one result waits; every other offered result was either started or superseded.
-    assert_eq!(stats.offered, offers);
     assert!(
-        stats.sent + stats.superseded >= offers - 1 && stats.sent + stats.superseded <= offers,
-        "{stats:?}"
-    );
-    assert!(stats.superseded >= offers - 50, "{stats:?}");
-    assert!(
-        wait_until(Duration::from_secs(5), || {
-            let s = sink.stats();
-            s.state == LinkState::Unresponsive && s.failed >= 1
-        }),
+        wait_until(Duration::from_secs(5), || sink.stats().state
+            == LinkState::Unresponsive),
         "{:?}",
         sink.stats()
     );
-    // The controller wakes up: the newest result reaches it without a new offer.
+    let stats = sink.stats();
+    assert_eq!(stats.published, 300);
+    assert!(stats.skipped >= 300 - 64 - 1, "{stats:?}");
+    // The controller wakes up: it gets the newest version without a new offer.
     let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
-    let got = sim.wait_for(1, Duration::from_secs(5));
     assert!(
-        wait_until(Duration::from_secs(5), || sim
-            .results()
-            .iter()
-            .any(|r| r.frame == offers - 1)),
-        "newest result never delivered: {got:?} {:?}",
+        sim.wait_for(all.last().unwrap(), Duration::from_secs(10)),
+        "newest map never delivered: {:?}",
         sink.stats()
     );
     let stats = sink.shutdown();
@@ -318,19 +257,19 @@ fn silent_controller_keeps_memory_bounded_and_counts_superseded() {
 }
 
 #[test]
-fn vanished_port_is_reopened_and_latest_result_sent_again() {
+fn vanished_port_is_reopened_and_the_map_sent_again() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("ttyHONEYCOMB");
     let first = pty_pair().unwrap();
     std::os::unix::fs::symlink(&first.path, &link).unwrap();
-    let sink = SerialSink::start(&config(link.to_str().unwrap()), &calibration()).unwrap();
+    let sink = SerialSink::start(&config(link.to_str().unwrap()), &mapping()).unwrap();
     let PtyPair {
         controller, hold, ..
     } = first;
     let sim = SimThread::start(Box::new(controller), SimOptions::default());
-    let a = detection(90, 3);
-    sink.offer(1, 10, &a);
-    assert_eq!(sim.wait_for(1, Duration::from_secs(5)).len(), 1);
+    let all = versions(6, 300, 3, 4);
+    offer(&sink, &all[0]);
+    assert!(sim.wait_for(&all[0], Duration::from_secs(5)));
     // Unplug: the device disappears with both its ends.
     sim.stop();
     drop(hold);
@@ -341,45 +280,38 @@ fn vanished_port_is_reopened_and_latest_result_sent_again() {
         "{:?}",
         sink.stats()
     );
-    // Re-plug under the same name.
+    offer(&sink, &all[1]);
+    // Re-plug under the same name: a fresh controller gets the newest map whole, then changes.
     let second = pty_pair().unwrap();
     std::os::unix::fs::symlink(&second.path, &link).unwrap();
     let sim = SimThread::start(Box::new(second.controller), SimOptions::default());
-    let got = sim.wait_for(1, Duration::from_secs(5));
-    assert_eq!(
-        got.len(),
-        1,
-        "latest result not sent again: {:?}",
+    assert!(
+        sim.wait_for(&all[1], Duration::from_secs(5)),
+        "{:?}",
         sink.stats()
     );
-    assert_eq!(got[0].frame, 1);
-    assert_same_nodes(&got[0], &a);
-    let b = detection(10, 4);
-    sink.offer(2, 20, &b);
-    let got = sim.wait_for(2, Duration::from_secs(5));
-    assert_eq!(got.iter().map(|r| r.frame).collect::<Vec<_>>(), vec![1, 2]);
+    offer(&sink, &all[2]);
+    assert!(sim.wait_for(&all[2], Duration::from_secs(5)));
+    let whole: Vec<bool> = sim.maps().iter().map(|m| m.1).collect();
+    assert_eq!(whole, vec![true, false]);
     let stats = sink.shutdown();
     assert_eq!(stats.reconnects, 1, "{stats:?}");
     sim.stop();
     drop(second.hold);
 }
 
-/// Drives a [`Controller`] on this thread until `done` says so or `limit` passes.
+/// Drives a [`Controller`] on this thread for `limit` or until `done`.
 fn drive(
     controller: &mut Controller,
     port: &mut dyn SerialPort,
     limit: Duration,
-    results: &mut Vec<CompleteResult>,
-    mut done: impl FnMut(&[CompleteResult]) -> bool,
+    events: &mut Vec<String>,
+    mut done: impl FnMut(&Controller) -> bool,
 ) {
     let end = Instant::now() + limit;
-    while Instant::now() < end && !done(results) {
+    while Instant::now() < end && !done(controller) {
         controller
-            .poll(port, &mut |e| {
-                if let Event::Result(r) = e {
-                    results.push(r.clone())
-                }
-            })
+            .poll(port, &mut |e| events.push(sim::describe(&e)))
             .unwrap();
     }
 }
@@ -391,55 +323,66 @@ fn on_request_mode_sends_only_when_asked_and_ping_is_answered() {
         mode: Mode::OnRequest,
         ..config(pty.path.to_str().unwrap())
     };
-    let sink = SerialSink::start(&cfg, &calibration()).unwrap();
+    let sink = SerialSink::start(&cfg, &mapping()).unwrap();
     let mut controller = Controller::new(SimOptions::default());
-    let mut results = Vec::new();
-    for i in 0..5 {
-        sink.offer(i, i, &detection(20, i as u32));
+    let mut events = Vec::new();
+    let all = versions(1, 100, 5, 2);
+    for s in &all {
+        offer(&sink, s);
     }
     drive(
         &mut controller,
         &mut pty.controller,
         Duration::from_millis(400),
-        &mut results,
+        &mut events,
         |_| false,
     );
-    assert!(results.is_empty(), "sent without REQUEST: {results:?}");
+    assert!(
+        controller.map().is_none(),
+        "sent without REQUEST: {events:?}"
+    );
     controller
-        .send(&mut pty.controller, &Message::Request)
+        .send(&mut pty.controller, Message::Request)
         .unwrap();
+    let newest = WireMap::from_snapshot(&all[4]);
     drive(
         &mut controller,
         &mut pty.controller,
         Duration::from_secs(5),
-        &mut results,
-        |r| !r.is_empty(),
+        &mut events,
+        |c| c.map() == Some(&newest),
     );
-    assert_eq!(results.iter().map(|r| r.frame).collect::<Vec<_>>(), vec![4]);
-    // Switch to streaming: new results flow without asking.
+    assert_eq!(controller.map(), Some(&newest));
+    assert_eq!(
+        controller.stats.versions, 1,
+        "older versions were sent: {events:?}"
+    );
+    // Switch to streaming: new versions flow without asking.
     controller
-        .send(&mut pty.controller, &Message::Mode(Mode::Streaming))
+        .send(&mut pty.controller, Message::Mode(Mode::Streaming))
         .unwrap();
     drive(
         &mut controller,
         &mut pty.controller,
-        Duration::from_millis(200),
-        &mut results,
+        Duration::from_millis(300),
+        &mut events,
         |_| false,
     );
     assert_eq!(sink.stats().mode, Mode::Streaming);
-    sink.offer(9, 9, &detection(3, 9));
+    let next = testmap::evolve(&all[4], &mut testmap::Rng(99));
+    offer(&sink, &next);
+    let want = WireMap::from_snapshot(&next);
     drive(
         &mut controller,
         &mut pty.controller,
         Duration::from_secs(5),
-        &mut results,
-        |r| r.len() == 2,
+        &mut events,
+        |c| c.map() == Some(&want),
     );
-    assert_eq!(results.last().map(|r| r.frame), Some(9));
+    assert_eq!(controller.map(), Some(&want));
     // PING is answered with PONG carrying the token.
     controller
-        .send(&mut pty.controller, &Message::Ping { token: 0xC0FFEE })
+        .send(&mut pty.controller, Message::Ping { token: 0xC0FFEE })
         .unwrap();
     let mut pong = false;
     let end = Instant::now() + Duration::from_secs(5);
@@ -457,37 +400,86 @@ fn on_request_mode_sends_only_when_asked_and_ping_is_answered() {
     sink.shutdown();
 }
 
+/// A camera-form calibration, the one form that follows the block height.
+const CAMERA: &str = "
+block_height_mm = 10.0
+[camera]
+width = 200
+height = 150
+fx = 400.0
+fy = 402.0
+cx = 99.0
+cy = 76.0
+[table]
+rvec = [0.05, -0.04, 1.2]
+tvec = [-20.0, 15.0, 600.0]
+";
+
 #[test]
-fn status_heartbeat_and_error_reach_the_controller() {
-    let pty = pty_pair().unwrap();
-    let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
-    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &calibration()).unwrap();
-    sink.update_status(30.0, 29.5, 3, CameraState::Lost);
+fn status_error_and_block_height_travel_both_ways() {
+    let mut pty = pty_pair().unwrap();
+    let calibration: CalibrationConfig = toml::from_str(CAMERA).unwrap();
+    let mapping = SharedMapping::new(Mapping::new(&calibration).unwrap());
+    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &mapping).unwrap();
+    sink.update_status(StatusInput {
+        fps_in: 30.0,
+        fps_out: 29.5,
+        drops: 3,
+        low_confidence: 7,
+        camera: CameraState::Lost,
+    });
     sink.report_error(1, "camera lost");
-    let seen = |want: &dyn Fn(&Message) -> bool| {
-        wait_until(Duration::from_secs(5), || {
-            sim.messages.lock().unwrap().iter().any(want)
-        })
+    let mut controller = Controller::new(SimOptions::default());
+    let mut messages = Vec::new();
+    let mut poll = |c: &mut Controller, port: &mut dyn SerialPort, ms: u64| {
+        let end = Instant::now() + Duration::from_millis(ms);
+        while Instant::now() < end {
+            c.poll(port, &mut |e| {
+                if let Event::Frame(f) = e {
+                    messages.push(f.message.clone())
+                }
+            })
+            .unwrap();
+        }
+        messages.clone()
     };
-    assert!(seen(&|m| matches!(
+    let seen = poll(&mut controller, &mut pty.controller, 300);
+    assert!(seen.iter().any(|m| matches!(
         m,
         Message::Hello {
-            protocol: 1,
+            protocol: 2,
             unit_um: 10,
             ..
         }
     )));
-    assert!(seen(&|m| *m
-        == Message::Error {
-            code: 1,
-            text: "camera lost".into()
-        }));
-    assert!(seen(&|m| matches!(m, Message::Status(s)
+    assert!(seen.contains(&Message::Error {
+        code: 1,
+        text: "camera lost".into()
+    }));
+    assert!(seen.iter().any(|m| matches!(m, Message::Status(s)
         if s.fps_in_centi == 3000 && s.fps_out_centi == 2950 && s.drops == 3
+            && s.low_confidence == 7 && s.block_height_um == 10_000
             && s.camera == CameraState::Lost && s.mode == Mode::Streaming)));
+    controller
+        .send(&mut pty.controller, Message::Height { height_um: 31_750 })
+        .unwrap();
+    controller
+        .send(&mut pty.controller, Message::Height { height_um: -5 })
+        .unwrap();
+    let seen = poll(&mut controller, &mut pty.controller, 500);
+    assert_eq!(mapping.block_height_mm(), 31.75);
+    assert!(
+        seen.iter()
+            .any(|m| matches!(m, Message::Status(s) if s.block_height_um == 31_750)),
+        "{seen:?}"
+    );
+    assert!(
+        seen.iter()
+            .any(|m| matches!(m, Message::Error { code: 3, text } if text.contains("-5"))),
+        "{seen:?}"
+    );
+    assert_eq!(controller.stats.own_resends, 0, "{:?}", controller.stats);
     sink.shutdown();
-    sim.stop();
-    drop(pty.hold);
 }
 
 #[test]
@@ -503,48 +495,82 @@ fn shutdown_waits_for_the_last_ack() {
             ack_timeout_ms: 100,
             ..config(pty.path.to_str().unwrap())
         },
-        &calibration(),
+        &mapping(),
     )
     .unwrap();
-    sink.offer(5, 50, &detection(200, 5));
+    let all = versions(1, 500, 3, 6);
+    for s in &all {
+        offer(&sink, s);
+    }
     let stats = sink.shutdown();
-    assert_eq!(stats.acked, 1, "{stats:?}");
-    assert_eq!(sim.wait_for(1, Duration::from_secs(1)).len(), 1);
+    // Offered before the link said HELLO: the controller gets the newest whole.
+    assert_eq!((stats.delivered, stats.skipped), (1, 2), "{stats:?}");
+    assert!(sim.wait_for(&all[2], Duration::from_secs(1)));
     sim.stop();
     drop(pty.hold);
 }
 
+/// Garbage, floods of 0x00, a frame without its delimiter, malformed v2 messages and a
+/// REQUEST in the middle of a transfer, all from the controller's side: the daemon keeps
+/// going and the controller ends up with the daemon's map.
 #[test]
-fn streaming_rate_limit_holds_and_the_rest_is_superseded() {
-    let pty = pty_pair().unwrap();
-    let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
-    let sink = SerialSink::start(
-        &SerialConfig {
-            max_rate_hz: 20.0,
-            ..config(pty.path.to_str().unwrap())
-        },
-        &calibration(),
-    )
-    .unwrap();
-    let d = detection(40, 2);
-    let start = Instant::now();
-    let mut offered = 0;
-    while start.elapsed() < Duration::from_millis(500) {
-        sink.offer(offered, offered, &d);
-        offered += 1;
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let elapsed = start.elapsed().as_secs_f64();
-    let stats = sink.shutdown();
-    sim.stop();
-    // Starts are at least 50 ms apart; shutdown may flush one more.
-    let most = (elapsed * 20.0).floor() as u64 + 2;
-    assert!(
-        stats.sent <= most,
-        "{} results in {elapsed} s: {stats:?}",
-        stats.sent
+fn garbage_and_malformed_messages_lose_no_map() {
+    let mut pty = pty_pair().unwrap();
+    let sink = SerialSink::start(&config(pty.path.to_str().unwrap()), &mapping()).unwrap();
+    let all = versions(9, 2000, 4, 12);
+    offer(&sink, &all[0]);
+    let mut controller = Controller::new(SimOptions::default());
+    let mut events = Vec::new();
+    drive(
+        &mut controller,
+        &mut pty.controller,
+        Duration::from_millis(100),
+        &mut events,
+        |_| false,
     );
-    assert!(stats.sent >= 3, "{stats:?}");
-    assert_eq!(stats.sent + stats.superseded, offered, "{stats:?}");
-    drop(pty.hold);
+    let mut junk: Vec<u8> = (0..3000u32).map(|i| (i * 37 % 251) as u8 | 1).collect();
+    junk.extend([0u8; 500]);
+    junk.extend(vec![0x42; 2000]);
+    junk.push(0);
+    // Intact frames whose payloads are wrong for their type: a MAP from the controller, a
+    // HEIGHT of 3 bytes, an unknown type.
+    let mut raw = |kind: u8, payload: &[u8]| {
+        let mut f = vec![kind, 1, 0];
+        f.extend((payload.len() as u16).to_le_bytes());
+        f.extend(payload);
+        let crc = honeycombd::link::protocol::CRC16.checksum(&f);
+        f.extend(crc.to_le_bytes());
+        let mut w = Vec::new();
+        honeycombd::link::protocol::cobs_encode(&f, &mut w);
+        w.push(0);
+        junk.extend(w);
+    };
+    raw(0x07, &[1; 30]);
+    raw(0x15, &[1, 2, 3]);
+    raw(0x7E, &[9; 4]);
+    pty.controller.write_all(&junk).unwrap();
+    controller
+        .send(&mut pty.controller, Message::Request)
+        .unwrap();
+    for s in &all[1..] {
+        offer(&sink, s);
+    }
+    let want = WireMap::from_snapshot(&all[3]);
+    drive(
+        &mut controller,
+        &mut pty.controller,
+        Duration::from_secs(15),
+        &mut events,
+        |c| c.map() == Some(&want),
+    );
+    assert_eq!(
+        controller.map().map(|m| m.version),
+        Some(4),
+        "{:?}",
+        sink.stats()
+    );
+    assert_eq!(controller.map(), Some(&want));
+    let stats = sink.shutdown();
+    assert!(stats.rx_errors >= 3, "{stats:?}");
+    assert_eq!(stats.requests, 1, "{stats:?}");
 }

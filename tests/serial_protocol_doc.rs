@@ -2,10 +2,40 @@
 //! produces, and that the decoder reads each back to the same message. On a mismatch the test
 //! prints the block the document should contain.
 
+use honeycombd::link::mapwire::{Transfer, WireMap, WireNode};
 use honeycombd::link::protocol::{
-    encode, CameraState, Decoder, Encoder, Frame, Message, Mode, NodesChunk, Status, WireNode,
-    UNIT_UM, VERSION,
+    encode, CameraState, Decoder, Encoder, Frame, Message, Mode, Status, MAX_WIRE_FRAME, UNIT_UM,
+    VERSION,
 };
+
+fn map_v1() -> WireMap {
+    WireMap {
+        map_id: 7,
+        version: 1,
+        nodes: vec![
+            WireNode {
+                id: 0,
+                x: 1250,
+                y: 4000,
+                degree: 3,
+            },
+            WireNode {
+                id: 1,
+                x: 1870,
+                y: 4180,
+                degree: 3,
+            },
+        ],
+        walls: vec![(0, 1)],
+    }
+}
+
+fn map_v2() -> WireMap {
+    let mut m = map_v1();
+    m.version = 2;
+    m.nodes[1].x = 1875;
+    m
+}
 
 /// The messages the document shows, by the name in its `<!-- example NAME -->` markers.
 fn examples() -> Vec<(&'static str, u16, Message)> {
@@ -20,31 +50,14 @@ fn examples() -> Vec<(&'static str, u16, Message)> {
             },
         ),
         (
-            "nodes",
+            "map",
             1,
-            Message::Nodes(NodesChunk {
-                frame: 1234,
-                timestamp_us: 5_000_000,
-                total: 2,
-                index: 0,
-                count: 1,
-                nodes: vec![
-                    WireNode::from_mm(0, 12.5, 40.0, 3),
-                    WireNode::from_mm(7, -3.25, 0.01, 2),
-                ],
-            }),
+            Message::Map(Transfer::whole(&map_v1()).unwrap().chunk(1000)),
         ),
         (
-            "nodes-chunk",
+            "change",
             2,
-            Message::Nodes(NodesChunk {
-                frame: 1235,
-                timestamp_us: 5_033_333,
-                total: 77,
-                index: 1,
-                count: 2,
-                nodes: vec![WireNode::from_mm(76, 100.0, 200.0, 3)],
-            }),
+            Message::Map(Transfer::change(&map_v1(), &map_v2()).unwrap().chunk(1000)),
         ),
         (
             "status",
@@ -53,7 +66,12 @@ fn examples() -> Vec<(&'static str, u16, Message)> {
                 fps_in_centi: 3000,
                 fps_out_centi: 2950,
                 drops: 4,
-                superseded: 17,
+                low_confidence: 2,
+                map_id: 7,
+                version: 12,
+                delivered: 12,
+                skipped: 0,
+                block_height_um: 25_000,
                 camera: CameraState::Streaming,
                 mode: Mode::Streaming,
             }),
@@ -72,6 +90,7 @@ fn examples() -> Vec<(&'static str, u16, Message)> {
         ("request", 2, Message::Request),
         ("mode", 3, Message::Mode(Mode::OnRequest)),
         ("ping", 4, Message::Ping { token: 0xDEADBEEF }),
+        ("height", 5, Message::Height { height_um: 25_400 }),
     ]
 }
 
@@ -140,4 +159,22 @@ fn doc_states_the_crc_test_vector() {
         "doc lacks 0x{check:04X}"
     );
     assert!(doc.contains("CRC-16/CCITT-FALSE"));
+}
+
+#[test]
+fn doc_states_max_wire_frame_and_the_map_body_example() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/protocol.md"))
+        .expect("docs/protocol.md");
+    assert!(
+        doc.contains(&format!("**MAX_WIRE_FRAME = {MAX_WIRE_FRAME}**")),
+        "doc must state MAX_WIRE_FRAME = {MAX_WIRE_FRAME}"
+    );
+    let body = Transfer::whole(&map_v1()).unwrap().body;
+    let spelled = "`02 01` (2 nodes, 1 wall), `03 c4 13 c0 3e`";
+    let want = honeycombd::link::protocol::hex(&body);
+    assert_eq!(want, "02 01 03 c4 13 c0 3e 03 d8 09 e8 02 00 00");
+    assert!(
+        doc.contains(spelled),
+        "body example in the doc is not {want}"
+    );
 }

@@ -1,7 +1,9 @@
-//! `honeycombd controller-sim`: the reference cutting controller on a serial port. Prints what
-//! it receives (one JSON line per complete result with `--json`) until Ctrl-C.
+//! `honeycombd controller-sim`: the reference cutting controller on a serial port. Keeps the
+//! block map as a controller would and prints what it receives (with `--json` one line per map
+//! version: `{"map","version","nodes":[{id,x_mm,y_mm,degree}],"walls":[{a,b}]}`) until Ctrl-C;
+//! at the end the map it holds (id, version, counts).
 
-use crate::link::sim::{self, Event, SimOptions};
+use crate::link::sim::{self, Controller, Event, SimOptions};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,7 +17,7 @@ pub struct Args {
     pub port: PathBuf,
     #[arg(long, default_value_t = 115_200)]
     pub baud: u32,
-    /// One JSON line per complete result on stdout; everything else goes to stderr.
+    /// One JSON line per map version on stdout; everything else goes to stderr.
     #[arg(long)]
     pub json: bool,
     /// Do not send this share of ACKs, e.g. `10%`.
@@ -56,11 +58,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     let stdout = std::io::stdout();
     let json = args.json;
-    let stats = sim::run_controller(port.as_mut(), &options, &stop, |event| {
+    let controller = Controller::new(options);
+    let controller = sim::run_with(port.as_mut(), controller, &stop, |event| {
         let mut out = stdout.lock();
         // A closed stdout (piped into `head`) must not stop the controller acknowledging.
         let _ = match (&event, json) {
-            (Event::Result(r), true) => writeln!(out, "{}", r.to_json()),
+            (Event::Map { map, .. }, true) => writeln!(out, "{}", map.to_json()),
             (_, true) => {
                 eprintln!("{}", sim::describe(&event));
                 Ok(())
@@ -70,7 +73,17 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         let _ = out.flush();
     })
     .map_err(|e| anyhow::anyhow!("{}: {e}", args.port.display()))?;
-    eprintln!("controller-sim: {stats:?}");
+    match controller.map() {
+        Some(m) => eprintln!(
+            "controller-sim: holding map {} v{}: {} nodes, {} walls",
+            m.map_id,
+            m.version,
+            m.nodes.len(),
+            m.walls.len()
+        ),
+        None => eprintln!("controller-sim: no map received"),
+    }
+    eprintln!("controller-sim: {:?}", controller.stats);
     Ok(())
 }
 

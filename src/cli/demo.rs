@@ -5,7 +5,7 @@
 use crate::daemon::config::Config;
 use crate::daemon::notify::Notifier;
 use crate::daemon::serve;
-use crate::link::sim::{run_controller, Event, SimOptions};
+use crate::link::sim::{run_controller, summary, Event, SimOptions};
 use crate::link::{pty_pair, SerialSink};
 use crate::sink::OverlaySink;
 use crate::sink::{LinkSink, Sink};
@@ -69,19 +69,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 &SimOptions::default(),
                 &stop,
                 |event| {
-                    if let Event::Result(r) = event {
-                        let first: Vec<String> = r
-                            .nodes
-                            .iter()
-                            .take(3)
-                            .map(|n| format!("({:.2}, {:.2})", n.x_mm(), n.y_mm()))
-                            .collect();
-                        println!(
-                            "controller: frame {:3}: {:5} nodes, first at {} mm",
-                            r.frame,
-                            r.nodes.len(),
-                            first.join(" ")
-                        );
+                    if let Event::Map { map, whole } = event {
+                        println!("controller: {}", summary(map, whole));
                     }
                 },
             )
@@ -118,8 +107,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         stats.capture_to_sink_ms.p99
     );
     println!(
-        "controller: {} frames, {} complete results, {} damaged, {} repeats, {} ACKs sent",
-        sim.frames, sim.results, sim.damaged, sim.repeats, sim.acks_sent
+        "controller: {} frames, {} map versions ({} whole), {} damaged, {} repeats, {} ACKs sent",
+        sim.frames, sim.versions, sim.whole_maps, sim.damaged, sim.repeats, sim.acks_sent
     );
     println!("overlay of the last frame: {}", args.overlay.display());
     Ok(())

@@ -1,8 +1,11 @@
 //! `honeycombd listen`: decodes and prints serial protocol traffic for someone debugging a
 //! controller. It only listens, never answers: connect it to a second adapter tapping the line
-//! (the daemon holds its own port exclusively).
+//! (the daemon holds its own port exclusively). Besides each frame it prints each map version
+//! it could follow whole from the MAP chunks it saw.
 
-use crate::link::protocol::{self, Decoder};
+use crate::link::mapwire::{MapReceiver, Received};
+use crate::link::protocol::{self, Decoder, Message};
+use crate::link::sim;
 use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -30,6 +33,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     let start = Instant::now();
     let mut decoder = Decoder::new();
+    let mut maps = MapReceiver::new();
     let mut frame_bytes = Vec::new();
     let mut buf = [0u8; 1024];
     let stdout = std::io::stdout();
@@ -56,6 +60,26 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 Ok(frame) => writeln!(out, "{t:10.3}  seq {:5}  {}", frame.seq, frame.message),
                 Err(e) => writeln!(out, "{t:10.3}  damaged: {e}"),
             };
+            if let Ok(frame) = &result {
+                match &frame.message {
+                    Message::Hello { .. } => maps.new_session(),
+                    Message::Map(chunk) => {
+                        let whole = chunk.base == 0;
+                        match maps.take(chunk.clone()) {
+                            Received::Applied => {
+                                let map = maps.map().expect("just applied");
+                                let _ = writeln!(out, "{t:10.3}  {}", sim::summary(map, whole));
+                            }
+                            // A listener cannot ask; it follows again from the next whole map.
+                            Received::NeedWhole(gap) => {
+                                let _ = writeln!(out, "{t:10.3}  cannot follow the map: {gap}");
+                            }
+                            _ => {}
+                        }
+                    }
+                    _ => {}
+                }
+            }
             if args.hex {
                 let _ = writeln!(out, "            {}", protocol::hex(&frame_bytes));
             }

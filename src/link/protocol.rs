@@ -1,8 +1,9 @@
-//! The serial protocol between the daemon and the cutting controller, version 1: the message
-//! types, their byte layout, COBS framing with a 0x00 delimiter and CRC-16/CCITT-FALSE, the
-//! streaming decoder that resynchronises after garbage, and the splitting of a result into
-//! numbered NODES chunks. `docs/protocol.md` is the normative description; its hex examples
-//! are checked against this encoder by `tests/serial_protocol_doc.rs`.
+//! The serial protocol between the daemon and the cutting controller, version 2: the message
+//! types and their byte layout, COBS framing with a 0x00 delimiter and CRC-16/CCITT-FALSE, and
+//! the streaming decoder that resynchronises after garbage. What a MAP chunk carries (the
+//! block map, whole or as a change) is encoded by [`crate::link::mapwire`].
+//! `docs/protocol.md` is the normative description; its hex examples are checked against this
+//! encoder by `tests/serial_protocol_doc.rs`.
 //!
 //! Frame before COBS (all integers little-endian):
 //!
@@ -13,7 +14,7 @@
 use std::fmt;
 
 /// Protocol version carried in HELLO.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Size of one coordinate step in micrometres: coordinates are hundredths of a millimetre.
 pub const UNIT_UM: u16 = 10;
 /// Largest payload of one frame. Small enough for a controller with a few KB of RAM and short
@@ -23,34 +24,38 @@ const HEADER_LEN: usize = 5;
 const CRC_LEN: usize = 2;
 /// Largest frame before COBS: header, payload, CRC.
 pub const MAX_RAW_FRAME: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
-/// Largest frame on the wire: COBS adds one byte per 254 and the 0x00 delimiter.
-pub const MAX_WIRE_FRAME: usize = MAX_RAW_FRAME + MAX_RAW_FRAME / 254 + 2;
-/// Bytes of one node in a NODES payload: id u32, x i32, y i32, degree u8.
-pub const NODE_LEN: usize = 13;
-/// Bytes of the NODES payload before its nodes.
-pub const NODES_HEADER_LEN: usize = 26;
-/// Nodes that fit in one NODES frame.
-pub const NODES_PER_CHUNK: usize = (MAX_PAYLOAD - NODES_HEADER_LEN) / NODE_LEN;
+/// Largest frame on the wire: COBS adds one code byte per started 254 bytes, then the 0x00
+/// delimiter (1031 + 5 + 1 = 1037).
+pub const MAX_WIRE_FRAME: usize = MAX_RAW_FRAME + MAX_RAW_FRAME.div_ceil(254) + 1;
+/// Bytes of the MAP payload before its data.
+pub const CHUNK_HEADER_LEN: usize = 24;
+/// Most body bytes one MAP frame carries.
+pub const MAX_CHUNK_DATA: usize = MAX_PAYLOAD - CHUNK_HEADER_LEN;
 
 /// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, not reflected, xorout 0; check value of
 /// "123456789" is 0x29B1). The `crc` catalogue calls it CRC-16/IBM-3740.
 pub const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+/// CRC-32 of a whole map body (the one of zlib and Ethernet; "123456789" gives 0xCBF43926):
+/// the frame CRC lets one damaged frame in 65536 through, and a map must never be corrupted.
+pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// Message type codes (the first byte of a frame).
 pub mod kind {
     pub const HELLO: u8 = 0x01;
-    pub const NODES: u8 = 0x02;
     pub const STATUS: u8 = 0x04;
     pub const ERROR: u8 = 0x05;
     pub const PONG: u8 = 0x06;
+    pub const MAP: u8 = 0x07;
     pub const ACK: u8 = 0x10;
     pub const NAK: u8 = 0x11;
     pub const REQUEST: u8 = 0x12;
     pub const MODE: u8 = 0x13;
     pub const PING: u8 = 0x14;
+    pub const HEIGHT: u8 = 0x15;
 }
 
-/// How the daemon sends results: every new result (rate limited), or only on REQUEST.
+/// How the daemon sends the map: every new version as it is published, or the whole map
+/// only on REQUEST.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
@@ -76,8 +81,9 @@ impl Mode {
 }
 
 /// The camera's state as reported in STATUS.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum CameraState {
+    #[default]
     Unknown = 0,
     /// Frames arrive at the expected rate.
     Streaming = 1,
@@ -101,67 +107,81 @@ impl CameraState {
     }
 }
 
-/// One node on the wire: table coordinates in hundredths of a millimetre.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct WireNode {
-    pub id: u32,
-    pub x: i32,
-    pub y: i32,
-    pub degree: u8,
+/// Converts millimetres to the wire's fixed point (hundredths of a millimetre), rounding half
+/// away from zero. Values beyond the i32 range saturate and NaN becomes 0 (Rust's `as`), so a
+/// wild calibration shows up as a wild coordinate, never as a panic.
+pub fn to_units(mm: f64) -> i32 {
+    (mm * 100.0).round() as i32
 }
 
-impl WireNode {
-    /// Converts millimetres to the wire's fixed point, rounding to the nearest 0.01 mm.
-    /// Values beyond the i32 range saturate and NaN becomes 0 (Rust's `as` semantics), so a
-    /// wild calibration shows up as a wild coordinate, never as a panic.
-    pub fn from_mm(id: u32, x_mm: f64, y_mm: f64, degree: u8) -> WireNode {
-        WireNode {
-            id,
-            x: (x_mm * 100.0).round() as i32,
-            y: (y_mm * 100.0).round() as i32,
-            degree,
-        }
-    }
-
-    pub fn x_mm(&self) -> f64 {
-        self.x as f64 / 100.0
-    }
-
-    pub fn y_mm(&self) -> f64 {
-        self.y as f64 / 100.0
-    }
+/// The inverse of [`to_units`].
+pub fn to_mm(units: i32) -> f64 {
+    units as f64 / 100.0
 }
 
-/// One NODES frame: chunk `index` of `count` of the result of camera frame `frame`.
+/// One MAP frame: bytes `offset .. offset + data.len()` of the body of one transfer. A
+/// transfer is the whole map (`base` 0) or the change that turns version `base` of map
+/// `map_id` into `version`.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct NodesChunk {
-    /// The camera frame's sequence number (what `replay --json` prints as `seq`).
-    pub frame: u64,
-    /// Capture time of the frame in microseconds.
-    pub timestamp_us: u64,
-    /// Nodes in the whole result, over all chunks.
-    pub total: u32,
-    pub index: u16,
-    pub count: u16,
-    pub nodes: Vec<WireNode>,
+pub struct MapChunk {
+    pub map_id: u32,
+    pub version: u32,
+    /// 0: the body is the whole map; otherwise the version the change applies to.
+    pub base: u32,
+    pub body_len: u32,
+    /// CRC-32 ([`CRC32`]) of the whole body.
+    pub body_crc: u32,
+    pub offset: u32,
+    pub data: Vec<u8>,
+}
+
+impl MapChunk {
+    /// Whether two chunks belong to the same transfer.
+    pub fn same_transfer(&self, other: &MapChunk) -> bool {
+        (
+            self.map_id,
+            self.version,
+            self.base,
+            self.body_len,
+            self.body_crc,
+        ) == (
+            other.map_id,
+            other.version,
+            other.base,
+            other.body_len,
+            other.body_crc,
+        )
+    }
 }
 
 /// The daemon's heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Status {
-    /// Frames per second in from the camera, ×100.
+    /// Frames per second in from the camera over the last statistics interval, ×100.
     pub fps_in_centi: u32,
-    /// Results per second out of the detector, ×100.
+    /// Results per second out of the pipeline (detection rate, not line rate), ×100.
     pub fps_out_centi: u32,
     /// Frames the pipeline dropped because detection could not keep up.
     pub drops: u32,
-    /// Results replaced by a newer one before they were sent.
-    pub superseded: u32,
+    /// Frames whose detection was of low confidence (they never change the map).
+    pub low_confidence: u32,
+    /// The newest published map (0, 0: none yet).
+    pub map_id: u32,
+    pub version: u32,
+    /// Map versions the controller acknowledged whole (as a change or as the whole map).
+    pub delivered: u32,
+    /// Map versions the controller never got on their own because a later one replaced them.
+    pub skipped: u32,
+    /// Block height in use for pixel → millimetre mapping, in µm.
+    pub block_height_um: i32,
     pub camera: CameraState,
     pub mode: Mode,
 }
 
-/// Every message of protocol version 1.
+/// Bytes of the STATUS payload.
+pub const STATUS_LEN: usize = 38;
+
+/// Every message of protocol version 2.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Message {
     /// Daemon → controller, first frame after the port opens.
@@ -170,8 +190,8 @@ pub enum Message {
         unit_um: u16,
         daemon_version: String,
     },
-    /// Daemon → controller: one chunk of a result.
-    Nodes(NodesChunk),
+    /// Daemon → controller: one chunk of the block map, whole or as a change.
+    Map(MapChunk),
     /// Daemon → controller heartbeat; not acknowledged.
     Status(Status),
     /// Daemon → controller: something the operator should know.
@@ -180,14 +200,17 @@ pub enum Message {
     Pong { token: u32 },
     /// Either direction: frame `seq` arrived intact.
     Ack { seq: u16 },
-    /// Controller → daemon: a frame arrived damaged; `seq` is the last intact one.
+    /// Controller → daemon: a frame arrived damaged; `seq` is the last intact one (65535
+    /// before any).
     Nak { seq: u16 },
-    /// Controller → daemon: send the latest result now.
+    /// Controller → daemon: send the whole map now.
     Request,
     /// Controller → daemon: switch between streaming and on-request.
     Mode(Mode),
     /// Controller → daemon: answered by PONG.
     Ping { token: u32 },
+    /// Controller → daemon: the block now on the table is this high (µm above the table).
+    Height { height_um: i32 },
 }
 
 /// ERROR codes.
@@ -196,6 +219,8 @@ pub mod error_code {
     pub const CAMERA: u16 = 1;
     /// Anything else.
     pub const INTERNAL: u16 = 2;
+    /// A request of the controller that the daemon refuses (a HEIGHT out of range).
+    pub const REFUSED: u16 = 3;
 }
 
 impl Message {
@@ -203,7 +228,7 @@ impl Message {
     pub fn kind(&self) -> u8 {
         match self {
             Message::Hello { .. } => kind::HELLO,
-            Message::Nodes(_) => kind::NODES,
+            Message::Map(_) => kind::MAP,
             Message::Status(_) => kind::STATUS,
             Message::Error { .. } => kind::ERROR,
             Message::Pong { .. } => kind::PONG,
@@ -212,18 +237,29 @@ impl Message {
             Message::Request => kind::REQUEST,
             Message::Mode(_) => kind::MODE,
             Message::Ping { .. } => kind::PING,
+            Message::Height { .. } => kind::HEIGHT,
         }
     }
 
-    /// Whether the receiver answers this message with ACK (HELLO, NODES, ERROR, REQUEST, MODE).
+    /// Whether the receiver answers this message with ACK (HELLO, MAP, ERROR from the daemon;
+    /// REQUEST, MODE, HEIGHT from the controller).
     pub fn needs_ack(&self) -> bool {
+        self.from_daemon_reliable() || self.from_controller_reliable()
+    }
+
+    /// The reliable messages the daemon sends: what a controller ACKs.
+    pub fn from_daemon_reliable(&self) -> bool {
         matches!(
             self,
-            Message::Hello { .. }
-                | Message::Nodes(_)
-                | Message::Error { .. }
-                | Message::Request
-                | Message::Mode(_)
+            Message::Hello { .. } | Message::Map(_) | Message::Error { .. }
+        )
+    }
+
+    /// The reliable messages the controller sends: what the daemon ACKs.
+    pub fn from_controller_reliable(&self) -> bool {
+        matches!(
+            self,
+            Message::Request | Message::Mode(_) | Message::Height { .. }
         )
     }
 
@@ -239,28 +275,31 @@ impl Message {
                 out.extend_from_slice(&unit_um.to_le_bytes());
                 push_text(out, daemon_version, MAX_PAYLOAD - 3);
             }
-            Message::Nodes(chunk) => {
-                if chunk.nodes.len() > NODES_PER_CHUNK {
-                    return Err(EncodeError::TooManyNodes(chunk.nodes.len()));
+            Message::Map(c) => {
+                if c.data.len() > MAX_CHUNK_DATA {
+                    return Err(EncodeError::ChunkTooLong(c.data.len()));
                 }
-                out.extend_from_slice(&chunk.frame.to_le_bytes());
-                out.extend_from_slice(&chunk.timestamp_us.to_le_bytes());
-                out.extend_from_slice(&chunk.total.to_le_bytes());
-                out.extend_from_slice(&chunk.index.to_le_bytes());
-                out.extend_from_slice(&chunk.count.to_le_bytes());
-                out.extend_from_slice(&(chunk.nodes.len() as u16).to_le_bytes());
-                for n in &chunk.nodes {
-                    out.extend_from_slice(&n.id.to_le_bytes());
-                    out.extend_from_slice(&n.x.to_le_bytes());
-                    out.extend_from_slice(&n.y.to_le_bytes());
-                    out.push(n.degree);
+                for v in [
+                    c.map_id, c.version, c.base, c.body_len, c.body_crc, c.offset,
+                ] {
+                    out.extend_from_slice(&v.to_le_bytes());
                 }
+                out.extend_from_slice(&c.data);
             }
             Message::Status(s) => {
-                out.extend_from_slice(&s.fps_in_centi.to_le_bytes());
-                out.extend_from_slice(&s.fps_out_centi.to_le_bytes());
-                out.extend_from_slice(&s.drops.to_le_bytes());
-                out.extend_from_slice(&s.superseded.to_le_bytes());
+                for v in [
+                    s.fps_in_centi,
+                    s.fps_out_centi,
+                    s.drops,
+                    s.low_confidence,
+                    s.map_id,
+                    s.version,
+                    s.delivered,
+                    s.skipped,
+                ] {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+                out.extend_from_slice(&s.block_height_um.to_le_bytes());
                 out.push(s.camera as u8);
                 out.push(s.mode.code());
             }
@@ -276,6 +315,7 @@ impl Message {
             }
             Message::Request => {}
             Message::Mode(mode) => out.push(mode.code()),
+            Message::Height { height_um } => out.extend_from_slice(&height_um.to_le_bytes()),
         }
         Ok(())
     }
@@ -302,44 +342,41 @@ impl Message {
                         .to_string(),
                 }
             }
-            kind::NODES => {
-                if p.len() < NODES_HEADER_LEN {
-                    return Err(bad("NODES shorter than its header"));
+            kind::MAP => {
+                if p.len() <= CHUNK_HEADER_LEN {
+                    return Err(bad("MAP without data"));
                 }
-                let n = le16(&p[24..]) as usize;
-                if p.len() != NODES_HEADER_LEN + n * NODE_LEN {
-                    return Err(bad("NODES node count does not match its length"));
-                }
-                let chunk = NodesChunk {
-                    frame: le64(&p[0..]),
-                    timestamp_us: le64(&p[8..]),
-                    total: le32(&p[16..]),
-                    index: le16(&p[20..]),
-                    count: le16(&p[22..]),
-                    nodes: p[NODES_HEADER_LEN..]
-                        .chunks_exact(NODE_LEN)
-                        .map(|b| WireNode {
-                            id: le32(b),
-                            x: le32(&b[4..]) as i32,
-                            y: le32(&b[8..]) as i32,
-                            degree: b[12],
-                        })
-                        .collect(),
+                let c = MapChunk {
+                    map_id: le32(p),
+                    version: le32(&p[4..]),
+                    base: le32(&p[8..]),
+                    body_len: le32(&p[12..]),
+                    body_crc: le32(&p[16..]),
+                    offset: le32(&p[20..]),
+                    data: p[CHUNK_HEADER_LEN..].to_vec(),
                 };
-                if chunk.count == 0 || chunk.index >= chunk.count {
-                    return Err(bad("NODES chunk index not below chunk count"));
+                if c.version == 0 || c.base >= c.version {
+                    return Err(bad("MAP version 0 or base not below version"));
                 }
-                Message::Nodes(chunk)
+                if c.offset as u64 + c.data.len() as u64 > c.body_len as u64 {
+                    return Err(bad("MAP data runs past the body length"));
+                }
+                Message::Map(c)
             }
             kind::STATUS => {
-                exact(18)?;
+                exact(STATUS_LEN)?;
                 Message::Status(Status {
                     fps_in_centi: le32(p),
                     fps_out_centi: le32(&p[4..]),
                     drops: le32(&p[8..]),
-                    superseded: le32(&p[12..]),
-                    camera: CameraState::from_code(p[16]),
-                    mode: Mode::from_code(p[17]).ok_or(bad("unknown mode"))?,
+                    low_confidence: le32(&p[12..]),
+                    map_id: le32(&p[16..]),
+                    version: le32(&p[20..]),
+                    delivered: le32(&p[24..]),
+                    skipped: le32(&p[28..]),
+                    block_height_um: le32(&p[32..]) as i32,
+                    camera: CameraState::from_code(p[36]),
+                    mode: Mode::from_code(p[37]).ok_or(bad("unknown mode"))?,
                 })
             }
             kind::ERROR => {
@@ -375,6 +412,12 @@ impl Message {
                 exact(4)?;
                 Message::Ping { token: le32(p) }
             }
+            kind::HEIGHT => {
+                exact(4)?;
+                Message::Height {
+                    height_um: le32(p) as i32,
+                }
+            }
             other => return Err(DecodeError::UnknownType(other)),
         };
         Ok(msg)
@@ -397,10 +440,6 @@ fn le32(b: &[u8]) -> u32 {
     u32::from_le_bytes([b[0], b[1], b[2], b[3]])
 }
 
-fn le64(b: &[u8]) -> u64 {
-    u64::from_le_bytes(b[..8].try_into().expect("8 bytes"))
-}
-
 /// A decoded frame: the sender's sequence number and the message.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {
@@ -411,8 +450,8 @@ pub struct Frame {
 /// A message that cannot be put into one frame.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum EncodeError {
-    #[error("{0} nodes do not fit in one NODES frame (at most {max})", max = NODES_PER_CHUNK)]
-    TooManyNodes(usize),
+    #[error("{0} data bytes do not fit in one MAP frame (at most {max})", max = MAX_CHUNK_DATA)]
+    ChunkTooLong(usize),
 }
 
 /// Why bytes between two delimiters are not a frame.
@@ -424,7 +463,7 @@ pub enum DecodeError {
     Cobs,
     #[error("frame of {0} bytes is shorter than header and CRC")]
     TooShort(usize),
-    #[error("length field says {declared} payload bytes, frame has {got}")]
+    #[error("length field says {declared} payload bytes, frame has {got} (at most {max})", max = MAX_PAYLOAD)]
     Length { declared: usize, got: usize },
     #[error("CRC mismatch: frame says {got:#06x}, bytes give {computed:#06x}")]
     Crc { got: u16, computed: u16 },
@@ -606,7 +645,7 @@ impl Decoder {
         }
         let declared = le16(&raw[3..]) as usize;
         let got = raw.len() - HEADER_LEN - CRC_LEN;
-        if declared != got {
+        if declared != got || declared > MAX_PAYLOAD {
             return Err(DecodeError::Length { declared, got });
         }
         let body = &raw[..raw.len() - CRC_LEN];
@@ -623,102 +662,6 @@ impl Decoder {
             seq: le16(&raw[1..]),
             message,
         })
-    }
-}
-
-/// Splits one result into NODES chunks of at most [`NODES_PER_CHUNK`] nodes, in order. An
-/// empty result is one chunk with no nodes, so the controller learns that nothing was found.
-pub fn split_result(frame: u64, timestamp_us: u64, nodes: &[WireNode]) -> Vec<NodesChunk> {
-    let count = nodes.len().div_ceil(NODES_PER_CHUNK).max(1);
-    // More than 65535 chunks (5 million nodes) cannot be numbered; no camera frame has that many.
-    let count = count.min(u16::MAX as usize);
-    (0..count)
-        .map(|i| {
-            let start = (i * NODES_PER_CHUNK).min(nodes.len());
-            let end = (start + NODES_PER_CHUNK).min(nodes.len());
-            NodesChunk {
-                frame,
-                timestamp_us,
-                total: nodes.len().min(u32::MAX as usize) as u32,
-                index: i as u16,
-                count: count as u16,
-                nodes: nodes[start..end].to_vec(),
-            }
-        })
-        .collect()
-}
-
-/// Puts NODES chunks back together into whole results. Chunks must arrive in order (the daemon
-/// sends the next only after the previous was acknowledged); a repeated chunk of the result
-/// being assembled is ignored and a chunk of a new frame abandons an unfinished older one.
-/// Repeats of a result's last chunk are recognised by sequence number, one level up.
-#[derive(Debug, Default)]
-pub struct Reassembler {
-    current: Option<NodesChunk>,
-    next_index: u16,
-    /// Results abandoned because a chunk of another frame arrived before they were complete.
-    pub abandoned: u64,
-}
-
-/// What became of one chunk given to the [`Reassembler`].
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Assembled {
-    /// The chunk was taken; the result is not complete yet.
-    Partial,
-    /// The chunk was a repeat of one already taken (its ACK was lost); nothing new.
-    Duplicate,
-    /// The chunk completed a result: all its nodes, in order.
-    Complete(NodesChunk),
-    /// The chunk does not follow on from what came before (a chunk was skipped); dropped.
-    OutOfOrder,
-}
-
-impl Reassembler {
-    pub fn new() -> Reassembler {
-        Reassembler::default()
-    }
-
-    /// Takes one chunk.
-    pub fn add(&mut self, chunk: NodesChunk) -> Assembled {
-        if let Some(cur) = &self.current {
-            if cur.frame == chunk.frame {
-                if chunk.index < self.next_index {
-                    return Assembled::Duplicate;
-                }
-                if chunk.index != self.next_index || chunk.count != cur.count {
-                    return Assembled::OutOfOrder;
-                }
-            } else {
-                self.abandoned += 1;
-                self.current = None;
-            }
-        }
-        if self.current.is_none() {
-            if chunk.index != 0 {
-                return Assembled::OutOfOrder;
-            }
-            self.next_index = 1;
-            if chunk.count == 1 {
-                return Assembled::Complete(chunk);
-            }
-            self.current = Some(chunk);
-            return Assembled::Partial;
-        }
-        let cur = self.current.as_mut().expect("checked above");
-        cur.nodes.extend_from_slice(&chunk.nodes);
-        self.next_index += 1;
-        if self.next_index == cur.count {
-            let done = self.current.take().expect("checked above");
-            return Assembled::Complete(done);
-        }
-        Assembled::Partial
-    }
-
-    /// Forgets a half-assembled result (after HELLO: the daemon restarted or reconnected and
-    /// sends its latest result again from the first chunk).
-    pub fn reset(&mut self) {
-        self.current = None;
-        self.next_index = 0;
     }
 }
 
@@ -745,23 +688,33 @@ impl fmt::Display for Message {
                 f,
                 "HELLO protocol {protocol} unit {unit_um} um daemon {daemon_version}"
             ),
-            Message::Nodes(c) => write!(
+            Message::Map(c) => write!(
                 f,
-                "NODES frame {} t {} us chunk {}/{} nodes {} of {}",
-                c.frame,
-                c.timestamp_us,
-                c.index + 1,
-                c.count,
-                c.nodes.len(),
-                c.total
+                "MAP {} {} v{}{} bytes {}..{} of {}",
+                c.map_id,
+                if c.base == 0 { "whole" } else { "change" },
+                c.version,
+                if c.base == 0 {
+                    String::new()
+                } else {
+                    format!(" from v{}", c.base)
+                },
+                c.offset,
+                c.offset as usize + c.data.len(),
+                c.body_len
             ),
             Message::Status(s) => write!(
                 f,
-                "STATUS in {:.2} fps out {:.2} fps drops {} superseded {} camera {:?} mode {:?}",
+                "STATUS in {:.2} fps out {:.2} fps drops {} low-confidence {} map {} v{} delivered {} skipped {} height {:.3} mm camera {:?} mode {:?}",
                 s.fps_in_centi as f64 / 100.0,
                 s.fps_out_centi as f64 / 100.0,
                 s.drops,
-                s.superseded,
+                s.low_confidence,
+                s.map_id,
+                s.version,
+                s.delivered,
+                s.skipped,
+                s.block_height_um as f64 / 1000.0,
                 s.camera,
                 s.mode
             ),
@@ -772,6 +725,9 @@ impl fmt::Display for Message {
             Message::Request => write!(f, "REQUEST"),
             Message::Mode(m) => write!(f, "MODE {m:?}"),
             Message::Ping { token } => write!(f, "PING {token}"),
+            Message::Height { height_um } => {
+                write!(f, "HEIGHT {:.3} mm", *height_um as f64 / 1000.0)
+            }
         }
     }
 }
@@ -781,8 +737,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn crc_check_value() {
+    fn crc_check_values() {
         assert_eq!(CRC16.checksum(b"123456789"), 0x29B1);
+        assert_eq!(CRC32.checksum(b"123456789"), 0xCBF4_3926);
     }
 
     #[test]
@@ -817,29 +774,70 @@ mod tests {
         }
     }
 
+    /// A group of 255 ends the data without an implied zero; a trailing group after it is
+    /// still data (the case an independent implementation asked about).
     #[test]
-    fn full_chunk_fits_the_wire_limit() {
-        let nodes = vec![
-            WireNode {
-                id: u32::MAX,
-                x: -1,
-                y: i32::MAX,
-                degree: 3
-            };
-            NODES_PER_CHUNK
-        ];
-        let msg = Message::Nodes(split_result(7, 9, &nodes).remove(0));
-        let wire = encode(1, &msg).unwrap();
+    fn cobs_group_after_a_full_group() {
+        let plain: Vec<u8> = (0..256).map(|i| (i % 255 + 1) as u8).collect();
+        let mut out = Vec::new();
+        cobs_encode(&plain, &mut out);
+        assert_eq!((out[0], out[255]), (0xFF, 3));
+        let mut back = Vec::new();
+        cobs_decode(&out, &mut back).unwrap();
+        assert_eq!(back, plain);
+    }
+
+    #[test]
+    fn largest_frame_is_max_wire_frame_long() {
+        // All-0xFF data: no zero anywhere, so COBS needs a code byte per 254 bytes.
+        let chunk = MapChunk {
+            map_id: u32::MAX,
+            version: u32::MAX,
+            base: u32::MAX - 1,
+            body_len: u32::MAX,
+            body_crc: u32::MAX,
+            offset: u32::MAX - MAX_CHUNK_DATA as u32,
+            data: vec![0xFF; MAX_CHUNK_DATA],
+        };
+        let msg = Message::Map(chunk);
+        let mut enc = Encoder::new();
+        let mut wire = Vec::new();
+        enc.encode(0xFFFF, &msg, &mut wire).unwrap();
+        assert_eq!(enc.last_raw().len(), MAX_RAW_FRAME);
         assert!(wire.len() <= MAX_WIRE_FRAME, "{}", wire.len());
         let mut d = Decoder::new();
         let mut got = Vec::new();
         d.feed(&wire, |r| got.push(r.unwrap()));
-        assert_eq!(
-            got,
-            vec![Frame {
-                seq: 1,
-                message: msg
-            }]
+        assert_eq!(got[0].message, msg);
+        let too_long = Message::Map(MapChunk {
+            data: vec![1; MAX_CHUNK_DATA + 1],
+            offset: 0,
+            ..match msg {
+                Message::Map(c) => c,
+                _ => unreachable!(),
+            }
+        });
+        assert!(encode(0, &too_long).is_err());
+    }
+
+    #[test]
+    fn length_over_the_payload_limit_is_damaged() {
+        // A frame claiming and carrying 1025 payload bytes: CRC right, length not allowed.
+        let mut raw = vec![kind::ERROR, 0, 0];
+        raw.extend_from_slice(&((MAX_PAYLOAD + 1) as u16).to_le_bytes());
+        raw.extend(std::iter::repeat_n(b'x', MAX_PAYLOAD + 1));
+        let crc = CRC16.checksum(&raw);
+        raw.extend_from_slice(&crc.to_le_bytes());
+        let mut wire = Vec::new();
+        cobs_encode(&raw, &mut wire);
+        // Within what the decoder holds, so it is the length rule that refuses it.
+        assert!(wire.len() <= MAX_WIRE_FRAME);
+        wire.push(0);
+        let mut got = Vec::new();
+        Decoder::new().feed(&wire, |r| got.push(r));
+        assert!(
+            matches!(got[..], [Err(DecodeError::Length { .. })]),
+            "{got:?}"
         );
     }
 
@@ -870,49 +868,53 @@ mod tests {
     }
 
     #[test]
-    fn reassembles_chunks_and_ignores_repeats() {
-        let nodes: Vec<WireNode> = (0..200)
-            .map(|i| WireNode {
-                id: i,
-                x: i as i32 * 10,
-                y: -(i as i32),
-                degree: 3,
-            })
-            .collect();
-        let chunks = split_result(42, 1000, &nodes);
-        assert_eq!(chunks.len(), 200usize.div_ceil(NODES_PER_CHUNK));
-        let mut r = Reassembler::new();
-        assert_eq!(r.add(chunks[0].clone()), Assembled::Partial);
-        assert_eq!(r.add(chunks[0].clone()), Assembled::Duplicate);
-        assert_eq!(r.add(chunks[2].clone()), Assembled::OutOfOrder);
-        assert_eq!(r.add(chunks[1].clone()), Assembled::Partial);
-        match r.add(chunks[2].clone()) {
-            Assembled::Complete(done) => {
-                assert_eq!(done.nodes, nodes);
-                assert_eq!(done.frame, 42);
-            }
-            other => panic!("{other:?}"),
+    fn malformed_map_chunks_are_refused() {
+        let good = MapChunk {
+            map_id: 1,
+            version: 2,
+            base: 1,
+            body_len: 10,
+            body_crc: 0,
+            offset: 5,
+            data: vec![1; 5],
+        };
+        assert!(encode(0, &Message::Map(good.clone())).is_ok());
+        let cases = [
+            MapChunk {
+                version: 0,
+                base: 0,
+                ..good.clone()
+            },
+            MapChunk {
+                base: 2,
+                ..good.clone()
+            },
+            MapChunk {
+                offset: 6,
+                ..good.clone()
+            },
+            MapChunk {
+                data: vec![],
+                ..good.clone()
+            },
+        ];
+        for c in cases {
+            let wire = encode(0, &Message::Map(c.clone())).unwrap();
+            let mut got = Vec::new();
+            Decoder::new().feed(&wire, |r| got.push(r));
+            assert!(
+                matches!(got[..], [Err(DecodeError::BadPayload { .. })]),
+                "{c:?}: {got:?}"
+            );
         }
-        assert_eq!(r.add(chunks[2].clone()), Assembled::OutOfOrder);
-        assert!(matches!(r.add(chunks[0].clone()), Assembled::Partial));
-        assert_eq!(r.abandoned, 0);
-        let other = split_result(43, 1001, &nodes[..1]);
-        assert!(matches!(r.add(other[0].clone()), Assembled::Complete(_)));
-        assert_eq!(r.abandoned, 1);
     }
 
     #[test]
-    fn empty_result_is_one_chunk() {
-        let chunks = split_result(5, 6, &[]);
-        assert_eq!(chunks.len(), 1);
-        assert_eq!((chunks[0].count, chunks[0].total), (1, 0));
-    }
-
-    #[test]
-    fn fixed_point_rounds_to_hundredths() {
-        let n = WireNode::from_mm(1, 12.345_1, -0.004, 3);
-        assert_eq!((n.x, n.y), (1235, 0));
-        let n = WireNode::from_mm(1, f64::NAN, 1e30, 3);
-        assert_eq!((n.x, n.y), (0, i32::MAX));
+    fn fixed_point_rounds_half_away_from_zero() {
+        assert_eq!(to_units(12.345_1), 1235);
+        assert_eq!(to_units(-0.004), 0);
+        assert_eq!(to_units(0.005), 1);
+        assert_eq!(to_units(-0.015), -2);
+        assert_eq!((to_units(f64::NAN), to_units(1e30)), (0, i32::MAX));
     }
 }

@@ -1,13 +1,14 @@
 //! The serial link as a sink: the adapter between the pipeline's results and the link's own
-//! thread in [`crate::link`].
+//! thread in [`crate::link`]. It offers each published map version and passes the pipeline's
+//! figures on for STATUS.
 
 use crate::daemon::stats::Stats;
 use crate::link::protocol::CameraState;
-use crate::link::SerialSink;
+use crate::link::{SerialSink, StatusInput};
 use crate::sink::{FrameResult, Sink};
 
-/// The serial link as a pipeline sink: results are handed to the link's own thread, so a
-/// slow or absent controller never holds up the pipeline.
+/// The serial link as a pipeline sink: map versions are handed to the link's own thread, so
+/// a slow or absent controller never holds up the pipeline.
 pub struct LinkSink(Option<SerialSink>);
 
 impl LinkSink {
@@ -17,10 +18,7 @@ impl LinkSink {
 }
 
 impl Sink for LinkSink {
-    fn accept(&mut self, result: &FrameResult) -> anyhow::Result<()> {
-        if let Some(link) = &self.0 {
-            link.offer(result.seq, result.timestamp_us, &result.detection);
-        }
+    fn accept(&mut self, _result: &FrameResult) -> anyhow::Result<()> {
         Ok(())
     }
 
@@ -33,7 +31,13 @@ impl Sink for LinkSink {
             _ => CameraState::Unknown,
         };
         if let Some(link) = &self.0 {
-            link.update_status(stats.fps_in, stats.fps_out, stats.dropped, camera);
+            link.update_status(StatusInput {
+                fps_in: stats.fps_in,
+                fps_out: stats.fps_out,
+                drops: stats.dropped,
+                low_confidence: 0,
+                camera,
+            });
         }
     }
 
@@ -41,8 +45,8 @@ impl Sink for LinkSink {
         if let Some(link) = self.0.take() {
             let s = link.shutdown();
             log::info!(
-                "serial link: {} results offered, {} sent, {} acknowledged, {} superseded, {} retransmits, {} failed",
-                s.offered, s.sent, s.acked, s.superseded, s.retransmits, s.failed
+                "serial link: {} map versions published, {} delivered ({} whole), {} skipped, {} chunks, {} resent, {} NAKs, {} timeouts, {} REQUESTs",
+                s.published, s.delivered, s.whole_maps, s.skipped, s.chunks, s.retransmits, s.naks, s.timeouts, s.requests
             );
         }
         Ok(())
