@@ -2,6 +2,8 @@
 //! ptys, their `--json` output checked node by node, and their errors on bad input.
 
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+use honeycombd::link::mapwire::{Transfer, WireMap};
+use honeycombd::link::protocol::{encode, Message};
 use honeycombd::link::sim::testmap;
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
 use honeycombd::map::MapUpdate;
@@ -124,7 +126,7 @@ fn controller_sim_prints_one_json_line_per_map_version() {
 }
 
 #[test]
-fn listen_decodes_traffic() {
+fn listen_decodes_traffic_and_follows_the_map() {
     let mut pty = pty_pair().unwrap();
     let mut child = Command::new(BIN)
         .args(["listen", "--hex", "--port"])
@@ -137,24 +139,40 @@ fn listen_decodes_traffic() {
     // Give listen time to open the port before anything is written.
     std::thread::sleep(Duration::from_millis(300));
     let mut bytes = vec![0x55, 0x66, 0x00];
-    bytes.extend(
-        honeycombd::link::protocol::encode(
-            9,
-            &honeycombd::link::protocol::Message::Ping { token: 77 },
-        )
-        .unwrap(),
-    );
+    bytes.extend(encode(9, &Message::Ping { token: 77 }).unwrap());
+    // A whole map in two chunks: listen follows it and prints the version once complete.
+    let map = WireMap::from_snapshot(&testmap::honeycomb(7, 40, 3));
+    let mut transfer = Transfer::whole(&map).unwrap();
+    let half = transfer.body.len() / 2;
+    let first = transfer.chunk(half);
+    transfer.acked = half;
+    for (seq, chunk) in [(10, first), (11, transfer.chunk(1000))] {
+        bytes.extend(encode(seq, &Message::Map(chunk)).unwrap());
+    }
     pty.controller.write_all(&bytes).unwrap();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let damaged = lines.next().unwrap().unwrap();
-    let _hex = lines.next().unwrap().unwrap();
-    let ping = lines.next().unwrap().unwrap();
+    let mut next = || lines.next().unwrap().unwrap();
+    let damaged = next();
+    let _hex = next();
+    let ping = next();
+    let _hex = next();
+    // The map line comes right after the frame that completed it, before its hex.
+    let (chunk1, _, chunk2, whole) = (next(), next(), next(), next());
     let _ = child.kill();
     let _ = child.wait();
     assert!(damaged.contains("damaged"), "{damaged}");
     assert!(
         ping.contains("seq     9") && ping.contains("PING 77"),
         "{ping}"
+    );
+    assert!(chunk1.contains("MAP 7 whole v1 bytes 0.."), "{chunk1}");
+    assert!(chunk2.contains("seq    11"), "{chunk2}");
+    assert!(
+        whole.contains(&format!(
+            "map 7 v1 (whole): 40 nodes, {} walls",
+            map.walls.len()
+        )),
+        "{whole}"
     );
 }
 
