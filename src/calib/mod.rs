@@ -17,7 +17,9 @@
 //! The scale and homography forms are a lens without distortion looking at a block of zero
 //! height: they cannot follow the block height (the plane they map is fixed).
 
+pub mod corners;
 pub mod model;
+pub mod solve;
 
 use crate::recipe::detection::Detection;
 use crate::validate::Invalid;

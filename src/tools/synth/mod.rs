@@ -20,6 +20,7 @@
 //! between projected points of its straight plane centre line, so the rendered centre lines
 //! meet exactly there, after distortion.
 
+pub mod board;
 mod camera;
 mod lattice;
 mod raster;
