@@ -62,22 +62,35 @@ pub struct WireMap {
 }
 
 impl WireMap {
-    /// The wire form of a published map version: millimetres rounded to 0.01 mm.
+    /// The wire form of a published map version: millimetres rounded to 0.01 mm. The
+    /// snapshot promises sorted nodes and walls; sorting again costs little and means a
+    /// broken promise can never keep a map off the line.
     pub fn from_snapshot(s: &MapSnapshot) -> WireMap {
+        let mut nodes: Vec<WireNode> = s
+            .nodes
+            .iter()
+            .map(|n| WireNode {
+                id: n.id,
+                x: protocol::to_units(n.x_mm),
+                y: protocol::to_units(n.y_mm),
+                degree: n.degree,
+            })
+            .collect();
+        nodes.sort_unstable_by_key(|n| n.id);
+        nodes.dedup_by_key(|n| n.id);
+        let mut walls: Vec<WireWall> = s
+            .walls
+            .iter()
+            .filter(|w| w.a != w.b)
+            .map(|w| (w.a.min(w.b), w.a.max(w.b)))
+            .collect();
+        walls.sort_unstable();
+        walls.dedup();
         WireMap {
             map_id: s.map_id,
             version: s.version,
-            nodes: s
-                .nodes
-                .iter()
-                .map(|n| WireNode {
-                    id: n.id,
-                    x: protocol::to_units(n.x_mm),
-                    y: protocol::to_units(n.y_mm),
-                    degree: n.degree,
-                })
-                .collect(),
-            walls: s.walls.iter().map(|w| (w.a, w.b)).collect(),
+            nodes,
+            walls,
         }
     }
 
@@ -752,6 +765,20 @@ mod tests {
         assert_eq!(decode_map(3, 1, &body).unwrap(), map);
         let per_node = body.len() as f64 / (map.nodes.len() as f64 + 0.5 * map.walls.len() as f64);
         assert!(per_node < 5.0, "{per_node}");
+    }
+
+    #[test]
+    fn snapshots_out_of_order_are_sorted_for_the_wire() {
+        let mut s = crate::link::sim::testmap::honeycomb(1, 30, 2);
+        s.nodes.reverse();
+        for w in &mut s.walls {
+            std::mem::swap(&mut w.a, &mut w.b);
+        }
+        s.walls.reverse();
+        let m = WireMap::from_snapshot(&s);
+        assert!(m.nodes.windows(2).all(|w| w[0].id < w[1].id));
+        assert!(encode_map(&m).is_ok());
+        assert_eq!(m.walls.len(), s.walls.len());
     }
 
     #[test]
