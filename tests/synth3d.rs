@@ -62,7 +62,8 @@ fn points_at_known_3d_positions_are_found_within_a_tenth_of_a_pixel() {
         }
         points.push([p[0] + 0.013 * i as f64, p[1] - 0.007 * i as f64, z]);
     }
-    let image = render_points(&view, &points, 0.5, 6);
+    let image = render_points(&view, &points, 0.5);
+    let mut worst = 0.0f64;
     for q in &points {
         let want = view.project(*q).unwrap();
         let (mut m0, mut mx, mut my) = (0.0, 0.0, 0.0);
@@ -82,7 +83,9 @@ fn points_at_known_3d_positions_are_found_within_a_tenth_of_a_pixel() {
             err < 0.1,
             "point {q:?}: found at {got:?}, projected at {want:?} ({err:.3} px)"
         );
+        worst = worst.max(err);
     }
+    println!("worst distance between found and projected point: {worst:.4} px");
 }
 
 fn camera_of(t: &Truth) -> (Camera, Pose) {

@@ -124,8 +124,6 @@ struct Params {
     noise_sigma: f64,
     shot: f64,
     jpeg_quality: Option<u8>,
-    /// Rays per pixel: `samples` × `samples`.
-    samples: usize,
 }
 
 impl Params {
@@ -204,7 +202,6 @@ impl Params {
             noise_sigma: r.range(1.0, 2.0),
             shot: r.range(0.2, 0.4),
             jpeg_quality: r.chance(0.5).then(|| r.range(85.0, 95.0) as u8),
-            samples: 3,
         };
         // A white horizontal surface in the open gets exactly 1.
         let key_cos = p.key_elevation_deg.to_radians().sin();
@@ -238,28 +235,63 @@ impl View {
     }
 
     fn eye(&self) -> Eye {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let mut corners = Vec::with_capacity((w + 1) * (h + 1));
+        for j in 0..=h {
+            for i in 0..=w {
+                let uv = [i as f64 - 0.5, j as f64 - 0.5];
+                let ray = self.camera.undistort(uv).unwrap_or([f64::NAN; 2]);
+                corners.push(ray);
+            }
+        }
         Eye {
             camera: self.camera,
             rotation: self.pose.rotation(),
             centre: self.pose.camera_centre(),
+            corners,
         }
     }
 }
 
-/// [`View`] with its rotation and centre computed once, for many rays.
+/// [`View`] with its rotation and centre computed once, and the undistorted rays of the
+/// pixel corners, for many rays.
 struct Eye {
     camera: Camera,
     rotation: crate::calib::model::Matrix3,
     centre: V3,
+    /// Undistorted normalized coordinates at pixel corners `(i − ½, j − ½)`, row by row.
+    corners: Vec<[f64; 2]>,
 }
 
 impl Eye {
-    /// The ray through pixel `px`: origin and unit direction in the table frame, and the
-    /// cosine of its angle to the optical axis.
+    /// The ray through pixel position `px`: origin and unit direction in the table frame,
+    /// and the cosine of its angle to the optical axis. Within the image the undistorted
+    /// coordinates are interpolated between the pixel's corners: across one pixel the
+    /// lens's undistortion is linear to far below a thousandth of a pixel, and Newton's
+    /// method per ray would cost more than the ray.
     fn ray(&self, px: [f64; 2]) -> Option<(V3, V3, f64)> {
-        let c = self.camera.ray(px)?;
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let (fx, fy) = (px[0] + 0.5, px[1] + 0.5);
+        let (i, j) = (fx.floor(), fy.floor());
+        let interpolated = (i >= 0.0 && j >= 0.0 && (i as usize) < w && (j as usize) < h)
+            .then(|| {
+                let (i, j, tx, ty) = (i as usize, j as usize, fx - i, fy - j);
+                let at = |a: usize, b: usize| self.corners[b * (w + 1) + a];
+                let (p00, p10, p01, p11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+                let mix = |k: usize| {
+                    let top = p00[k] + (p10[k] - p00[k]) * tx;
+                    let bottom = p01[k] + (p11[k] - p01[k]) * tx;
+                    top + (bottom - top) * ty
+                };
+                [mix(0), mix(1)]
+            })
+            .filter(|c| c[0].is_finite() && c[1].is_finite());
+        let c = match interpolated {
+            Some(c) => c,
+            None => self.camera.undistort(px)?,
+        };
         let len = (c[0] * c[0] + c[1] * c[1] + 1.0).sqrt();
-        let d = crate::calib::model::mul_transposed(&self.rotation, c);
+        let d = crate::calib::model::mul_transposed(&self.rotation, [c[0], c[1], 1.0]);
         Some((self.centre, [d[0] / len, d[1] / len, d[2] / len], 1.0 / len))
     }
 }
@@ -291,14 +323,9 @@ pub fn render(
         .collect();
     let scene = Scene::new(&p, Walls::new(&layout, &boxes, top), seed);
     let (w, h) = (p.width as usize, p.height as usize);
-    let mut canvas = sample_image(
-        &eye,
-        w,
-        h,
-        p.samples,
-        texture::key(seed, 1),
-        |o, d, rng, past_top| scene.primary(o, d, rng, past_top),
-    );
+    let mut canvas = sample_image(&eye, w, h, texture::key(seed, 1), |o, d, rng, past_top| {
+        scene.primary(o, d, rng, past_top)
+    });
 
     // The top face over the cast image.
     let mut layer = Layer::new(w, h);
@@ -468,17 +495,28 @@ fn make_layout(p: &Params, eye: &Eye, rng: &mut Rng) -> (Vec<[f64; 2]>, Lattice)
     (layout, lattice)
 }
 
-/// Per-pixel means of `samples` × `samples` jittered rays over each pixel's area (centred on
-/// the integer pixel coordinates), on all cores. `value` gives a ray's radiance, or `None`
-/// when the ray meets what is drawn over the image afterwards; a pixel where every ray does
-/// asks once more, for its centre ray, with the last argument true (see past the top face).
+/// What one ray of a pixel saw: its radiance (`None` where it meets what is drawn over the
+/// image afterwards) and which surface, so that pixels where the rays disagree get more.
+struct Seen {
+    radiance: Option<f64>,
+    surface: u64,
+}
+
+/// Rays per pixel side at first, and where those saw more than one surface.
+const COARSE: usize = 2;
+const FINE: usize = 4;
+
+/// Per-pixel means of jittered rays over each pixel's area (the sensor's box footprint,
+/// centred on the integer pixel coordinates), on all cores: 2×2 rays, and 4×4 more in pixels
+/// where those saw different surfaces (an edge), so the cost goes where the edges are. A
+/// pixel where every ray meets what is drawn over the image asks once more, for its centre
+/// ray, with the last argument of `value` true (see past the top face).
 fn sample_image(
     eye: &Eye,
     width: usize,
     height: usize,
-    samples: usize,
     key: u64,
-    value: impl Fn(V3, V3, &mut Rng, bool) -> Option<f64> + Sync,
+    value: impl Fn(V3, V3, &mut Rng, bool) -> Seen + Sync,
 ) -> Vec<f32> {
     let mut out = vec![0.0f32; width * height];
     let rows_per_chunk = 4;
@@ -486,7 +524,6 @@ fn sample_image(
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(16);
-    let n = samples.max(1);
     std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| loop {
@@ -499,22 +536,31 @@ fn sample_image(
                     let mut rng =
                         Rng::new(key ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
                     let (mut sum, mut count) = (0.0, 0usize);
-                    for sy in 0..n {
-                        for sx in 0..n {
-                            let u = x - 0.5 + (sx as f64 + rng.unit()) / n as f64;
-                            let v = y - 0.5 + (sy as f64 + rng.unit()) / n as f64;
-                            let Some((o, d, _)) = eye.ray([u, v]) else {
-                                continue;
-                            };
-                            if let Some(l) = value(o, d, &mut rng, false) {
-                                sum += l;
-                                count += 1;
+                    let mut first: Option<u64> = None;
+                    let mut edge = false;
+                    for n in [COARSE, FINE] {
+                        for sy in 0..n {
+                            for sx in 0..n {
+                                let u = x - 0.5 + (sx as f64 + rng.unit()) / n as f64;
+                                let v = y - 0.5 + (sy as f64 + rng.unit()) / n as f64;
+                                let Some((o, d, _)) = eye.ray([u, v]) else {
+                                    continue;
+                                };
+                                let seen = value(o, d, &mut rng, false);
+                                edge |= *first.get_or_insert(seen.surface) != seen.surface;
+                                if let Some(l) = seen.radiance {
+                                    sum += l;
+                                    count += 1;
+                                }
                             }
+                        }
+                        if !edge {
+                            break;
                         }
                     }
                     if count == 0 {
                         if let Some((o, d, _)) = eye.ray([x, y]) {
-                            sum = value(o, d, &mut rng, true).unwrap_or(0.0);
+                            sum = value(o, d, &mut rng, true).radiance.unwrap_or(0.0);
                         }
                         count = 1;
                     }
@@ -552,17 +598,24 @@ impl<'a> Scene<'a> {
         }
     }
 
-    fn primary(&self, o: V3, d: V3, rng: &mut Rng, past_top: bool) -> Option<f64> {
+    fn primary(&self, o: V3, d: V3, rng: &mut Rng, past_top: bool) -> Seen {
         let s_min = if past_top && d[2] > 0.0 {
             (self.walls.top - o[2]) / d[2] + 1e-6
         } else {
             0.0
         };
         let hit = self.walls.trace(o, d, s_min);
+        let surface = (hit.surface as u64) | ((hit.wall as u64).wrapping_add(1) << 2);
         if hit.surface == Surface::Top && !past_top {
-            return None;
+            return Seen {
+                radiance: None,
+                surface,
+            };
         }
-        Some(self.radiance(&hit, d, 0, rng))
+        Seen {
+            radiance: Some(self.radiance(&hit, d, 0, rng)),
+            surface,
+        }
     }
 
     fn radiance(&self, hit: &Hit, d: V3, bounce: usize, rng: &mut Rng) -> f64 {
@@ -757,17 +810,27 @@ fn make_truth(
 }
 
 /// Renders small white horizontal discs of `radius_mm` at table-frame `points` on black,
-/// through `view`, with the renderer's own rays and pixel sampling (`samples` × `samples`
-/// rays per pixel): the check that what is cast lands where [`View::project`] says.
-pub fn render_points(
-    view: &View,
-    points: &[[f64; 3]],
-    radius_mm: f64,
-    samples: usize,
-) -> GrayImage {
+/// through `view`, with the renderer's own rays and pixel sampling: the check that what is
+/// cast lands where [`View::project`] says.
+///
+/// ```
+/// use honeycombd::calib::model::{Camera, Pose};
+/// use honeycombd::tools::synth::scene3d::{render_points, View};
+/// // 0.1 mm per pixel at 100 mm: a disc of radius 0.2 mm is 4 px across, centred on (3, 3).
+/// let view = View {
+///     camera: Camera::pinhole(7, 7, 1000.0, 1000.0, 3.0, 3.0),
+///     pose: Pose { rvec: [0.0; 3], tvec: [0.0, 0.0, 100.0] },
+/// };
+/// let image = render_points(&view, &[[0.0, 0.0, 0.0]], 0.2);
+/// assert_eq!(image.get_pixel(3, 3)[0], 255);
+/// assert_eq!(image.get_pixel(0, 0)[0], 0);
+/// let rim = image.get_pixel(5, 3)[0]; // the disc's edge runs through this pixel's centre
+/// assert!(rim > 60 && rim < 195, "{rim}");
+/// ```
+pub fn render_points(view: &View, points: &[[f64; 3]], radius_mm: f64) -> GrayImage {
     let eye = view.eye();
     let (w, h) = (view.camera.width as usize, view.camera.height as usize);
-    let canvas = sample_image(&eye, w, h, samples, 0, |o, d, _, _| {
+    let canvas = sample_image(&eye, w, h, 0, |o, d, _, _| {
         let hit = points.iter().any(|q| {
             if d[2].abs() < 1e-12 {
                 return false;
@@ -776,7 +839,10 @@ pub fn render_points(
             let (x, y) = (o[0] + s * d[0] - q[0], o[1] + s * d[1] - q[1]);
             s > 0.0 && x * x + y * y <= radius_mm * radius_mm
         });
-        Some(if hit { 255.0 } else { 0.0 })
+        Seen {
+            radiance: Some(if hit { 255.0 } else { 0.0 }),
+            surface: u64::from(hit),
+        }
     });
     GrayImage::from_fn(w as u32, h as u32, |x, y| {
         image::Luma([canvas[y as usize * w + x as usize].round() as u8])
