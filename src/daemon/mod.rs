@@ -102,6 +102,13 @@ pub fn serve(
         sinks,
         observer: Box::new(NotifyObserver(notifier.clone())),
         hooks: TestHooks::from_env(),
+        map: crate::map::BlockMap::new(
+            &config.map,
+            config
+                .calibration
+                .calibration()
+                .map_err(|i| crate::input_error(i.within("calibration").to_string()))?,
+        ),
     };
     notifier.ready();
     log::info!(

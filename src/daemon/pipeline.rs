@@ -8,6 +8,7 @@
 //! small pool, so the steady state decodes into buffers that already exist.
 
 use crate::daemon::stats::{Percentiles, Stats};
+use crate::map::{BlockMap, MapStatus};
 use crate::recipe::{Detect, Trace};
 use crate::sink::{FrameResult, Sink};
 use crate::source::frame::{Decoder, RawFrame};
@@ -101,6 +102,8 @@ pub struct Pipeline {
     pub sinks: Vec<Box<dyn Sink>>,
     pub observer: Box<dyn Observer>,
     pub hooks: TestHooks,
+    /// Every result goes through the block map, in frame order, before the sinks.
+    pub map: BlockMap,
 }
 
 /// A frame on its way to a worker, numbered by the capture thread in the order taken.
@@ -263,6 +266,7 @@ impl Pipeline {
             sinks,
             observer,
             hooks,
+            map,
         } = self;
         let workers = config.worker_count();
         let (frame_tx, frame_rx) = bounded::<Queued>(config.queue);
@@ -293,6 +297,7 @@ impl Pipeline {
         drop((frame_rx, outcome_tx, pool_rx));
 
         let mut stage = OrderingStage::new(&config, workers, sinks, observer, shared, pool_tx);
+        stage.map = Some(map);
         stage.run(&outcome_rx, &stop);
 
         let capture_result = capture
@@ -376,6 +381,7 @@ impl Orderer {
 /// rejection summaries go out at their intervals.
 struct OrderingStage {
     orderer: Orderer,
+    map: Option<BlockMap>,
     sinks: Vec<Box<dyn Sink>>,
     observer: Box<dyn Observer>,
     shared: Arc<Shared>,
@@ -407,6 +413,7 @@ impl OrderingStage {
             .then(|| Duration::from_secs_f64(config.stats_interval_s));
         OrderingStage {
             orderer: Orderer::default(),
+            map: None,
             sinks,
             observer,
             shared,
@@ -472,6 +479,40 @@ impl OrderingStage {
         self.rings[1].push(timing.decode_ms);
         self.rings[2].push(timing.detect_ms);
         self.rings[3].push(result.latency_ms);
+        if let Some(map) = &mut self.map {
+            let seen = map.observe(&result.detection);
+            match seen.status {
+                MapStatus::LowConfidence => {
+                    self.stats.low_confidence += 1;
+                    log::debug!(
+                        "frame {} low confidence {:.2} ({:?}): left out of the map",
+                        result.seq,
+                        seen.confidence.value,
+                        seen.confidence
+                    );
+                }
+                MapStatus::FarFromMap => {
+                    self.stats.far_from_map += 1;
+                    log::debug!(
+                        "frame {} far from map {}",
+                        result.seq,
+                        map.snapshot().map_id
+                    );
+                }
+                MapStatus::NewMap => log::info!(
+                    "new map {} (a new block, or the block moved)",
+                    map.snapshot().map_id
+                ),
+                MapStatus::Fused => {}
+            }
+            let snapshot = map.snapshot();
+            (self.stats.map_id, self.stats.map_version) = (snapshot.map_id, snapshot.version);
+            self.stats.map_nodes = snapshot.nodes.len();
+            result.confidence = seen.confidence.value;
+            result.map_status = seen.status;
+            result.map_update = seen.update;
+            result.map = snapshot.clone();
+        }
         for sink in self.sinks.iter_mut() {
             if let Err(e) = sink.accept(&result) {
                 if self.first_error.is_none() {
@@ -674,6 +715,11 @@ fn work(
             detection,
             gray,
             latency_ms: 0.0,
+            // The ordering stage fills these in from the block map, in frame order.
+            confidence: 0.0,
+            map_status: MapStatus::LowConfidence,
+            map_update: None,
+            map: Default::default(),
         },
     }
 }
@@ -755,6 +801,7 @@ mod tests {
             make_detector: Box::new(|| Ok(Box::new(FirstPixel) as Box<dyn Detect>)),
             sinks: vec![Box::new(Collect(seen.clone()))],
             observer: Box::new(()),
+            map: BlockMap::new(&Default::default(), Default::default()),
             hooks: TestHooks {
                 slow_worker: slow_ms.map(Duration::from_millis),
                 stall_after_frames: None,
@@ -830,6 +877,7 @@ mod tests {
             sinks: vec![Box::new(Collect(seen.clone()))],
             observer: Box::new(()),
             hooks: TestHooks::default(),
+            map: BlockMap::new(&Default::default(), Default::default()),
         };
         let source = Truncating(MemorySource {
             next: 0,

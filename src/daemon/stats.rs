@@ -33,13 +33,21 @@ pub struct Stats {
     pub detect_ms: Percentiles,
     pub capture_to_sink_ms: Percentiles,
     pub workers: usize,
+    /// Results below the map's confidence threshold (left out of the map).
+    pub low_confidence: u64,
+    /// Confident results far from the map (left out; they start a new map once they agree).
+    pub far_from_map: u64,
+    /// The block map's id, version and node count (0 before the first version).
+    pub map_id: u32,
+    pub map_version: u32,
+    pub map_nodes: usize,
 }
 
 impl Stats {
     /// The one-line summary used in the log and in systemd's STATUS=.
     pub fn summary(&self) -> String {
         format!(
-            "fps in {:.1} out {:.1}, frames {} in {} out, dropped {}, bad {}, skipped {}, camera {}, latency p50 {:.1} ms p99 {:.1} ms",
+            "fps in {:.1} out {:.1}, frames {} in {} out, dropped {}, bad {}, skipped {}, camera {}, latency p50 {:.1} ms p99 {:.1} ms, low confidence {}, far from map {}, map {} v{} ({} nodes)",
             self.fps_in,
             self.fps_out,
             self.frames_in,
@@ -49,7 +57,12 @@ impl Stats {
             self.source.skipped,
             self.source_state,
             self.capture_to_sink_ms.p50,
-            self.capture_to_sink_ms.p99
+            self.capture_to_sink_ms.p99,
+            self.low_confidence,
+            self.far_from_map,
+            self.map_id,
+            self.map_version,
+            self.map_nodes
         )
     }
 }

@@ -10,6 +10,10 @@ use std::io::Write;
 struct JsonLine<'a> {
     seq: u64,
     timestamp_us: u64,
+    confidence: f64,
+    map_status: crate::map::MapStatus,
+    map_id: u32,
+    map_version: u32,
     #[serde(flatten)]
     detection: &'a Detection,
 }
@@ -43,6 +47,10 @@ impl Sink for JsonSink {
         let line = JsonLine {
             seq: result.seq,
             timestamp_us: result.timestamp_us,
+            confidence: result.confidence,
+            map_status: result.map_status,
+            map_id: result.map.map_id,
+            map_version: result.map.version,
             detection: &result.detection,
         };
         serde_json::to_writer(&mut self.out, &line)?;

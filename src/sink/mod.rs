@@ -12,10 +12,12 @@ pub use overlay::OverlaySink;
 pub use serial::LinkSink;
 
 use crate::daemon::stats::Stats;
+use crate::map::{MapSnapshot, MapStatus, MapUpdate};
 use crate::recipe::detection::Detection;
 use crate::validate::{check_range, Invalid};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The `[output]` section of the config.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -64,6 +66,16 @@ pub struct FrameResult {
     pub gray: GrayImage,
     /// Milliseconds from entering the pipeline to reaching the sinks.
     pub latency_ms: f64,
+    /// How much the detection looks like a honeycomb seen whole, 0..=1
+    /// ([`crate::map::Confidence`]).
+    pub confidence: f64,
+    /// What the block map made of this frame (low-confidence frames never change it).
+    pub map_status: MapStatus,
+    /// The map version this frame published, if any.
+    pub map_update: Option<MapUpdate>,
+    /// The map's latest version, with seen counts and ages as of this frame (for sinks that
+    /// draw it).
+    pub map: Arc<MapSnapshot>,
 }
 
 /// Receives results in frame order. Sinks run on the ordering thread: they must not block for
