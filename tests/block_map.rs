@@ -4,7 +4,7 @@
 //! block moved and a new block (new maps). Short versions of what `honeycombd bench --map`
 //! measures over long sequences.
 
-use honeycombd::calib::Calibration;
+use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::map::{BlockMap, MapConfig, MapSnapshot, MapStatus};
 use honeycombd::recipe::detection::Detection;
 use honeycombd::recipe::{detector, Detect, RecipeConfig, Trace};
@@ -46,7 +46,8 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
         new_map_frames: 3,
         ..MapConfig::default()
     };
-    let mut map = BlockMap::new(&config, Calibration::default());
+    let mapping = Mapping::new(&CalibrationConfig::default()).unwrap();
+    let mut map = BlockMap::new(&config, SharedMapping::new(mapping));
     let mut det: Box<dyn Detect> = detector(&RecipeConfig::default(), None).unwrap();
     let mut block = Block::new("paper", 1).unwrap();
     let mut frame = |block: &mut Block, scene: &Scene| {

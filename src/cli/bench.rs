@@ -500,13 +500,7 @@ pub fn replay_recording(
         sinks: Vec::new(),
         observer: Box::new(()),
         hooks: Default::default(),
-        map: crate::map::BlockMap::new(
-            &config.map,
-            config
-                .calibration
-                .calibration()
-                .map_err(|i| crate::input_error(i.within("calibration").to_string()))?,
-        ),
+        map: crate::map::BlockMap::new(&config.map, config.mapping()?),
     };
     let replay = crate::source::recording::Replay::open(
         dir,

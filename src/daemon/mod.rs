@@ -102,13 +102,7 @@ pub fn serve(
         sinks,
         observer: Box::new(NotifyObserver(notifier.clone())),
         hooks: TestHooks::from_env(),
-        map: crate::map::BlockMap::new(
-            &config.map,
-            config
-                .calibration
-                .calibration()
-                .map_err(|i| crate::input_error(i.within("calibration").to_string()))?,
-        ),
+        map: crate::map::BlockMap::new(&config.map, mapping.clone()),
     };
     notifier.ready();
     log::info!(

@@ -727,6 +727,11 @@ fn work(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn test_mapping() -> crate::calib::SharedMapping {
+        let mapping = crate::calib::Mapping::new(&Default::default()).expect("default mapping");
+        crate::calib::SharedMapping::new(mapping)
+    }
     use crate::recipe::detection::Detection;
     use crate::source::frame::PixelFormat;
 
@@ -801,7 +806,7 @@ mod tests {
             make_detector: Box::new(|| Ok(Box::new(FirstPixel) as Box<dyn Detect>)),
             sinks: vec![Box::new(Collect(seen.clone()))],
             observer: Box::new(()),
-            map: BlockMap::new(&Default::default(), Default::default()),
+            map: BlockMap::new(&Default::default(), test_mapping()),
             hooks: TestHooks {
                 slow_worker: slow_ms.map(Duration::from_millis),
                 stall_after_frames: None,
@@ -877,7 +882,7 @@ mod tests {
             sinks: vec![Box::new(Collect(seen.clone()))],
             observer: Box::new(()),
             hooks: TestHooks::default(),
-            map: BlockMap::new(&Default::default(), Default::default()),
+            map: BlockMap::new(&Default::default(), test_mapping()),
         };
         let source = Truncating(MemorySource {
             next: 0,

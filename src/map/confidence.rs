@@ -36,7 +36,7 @@ impl Confidence {
     /// use honeycombd::map::Confidence;
     /// use honeycombd::recipe::detection::{Detection, Edge, Node};
     /// // A single star of three walls is a honeycomb's shape, but covers nothing of the view.
-    /// let node = |id, x, y, degree| Node { id, x, y, degree };
+    /// let node = |id, x, y, degree| Node { id, x, y, degree, x_mm: None, y_mm: None };
     /// let star = Detection {
     ///     width: 200,
     ///     height: 200,

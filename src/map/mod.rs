@@ -21,7 +21,7 @@ mod fusion;
 
 pub use confidence::Confidence;
 
-use crate::calib::Calibration;
+use crate::calib::{Mapping, SharedMapping};
 use crate::recipe::detection::Detection;
 use crate::validate::{check_range, Invalid};
 use fusion::{FrameNodes, Fusion};
@@ -169,7 +169,9 @@ pub struct MapFrame {
 /// The block map: fuses frames in order and publishes versions (see the module doc).
 pub struct BlockMap {
     config: MapConfig,
-    calibration: Calibration,
+    /// The link's pixel → machine-mm mapping; read once per frame, so a new block height
+    /// moves the published nodes (as changes) from the next frame on.
+    mapping: SharedMapping,
     main: Fusion,
     /// Frames far from the map that agree with each other, and how many in a row.
     challenger: Option<(Fusion, u32)>,
@@ -179,11 +181,11 @@ pub struct BlockMap {
 }
 
 impl BlockMap {
-    pub fn new(config: &MapConfig, calibration: Calibration) -> BlockMap {
+    pub fn new(config: &MapConfig, mapping: SharedMapping) -> BlockMap {
         BlockMap {
             main: Fusion::new(config.observations as usize, config.confirm_frames),
             config: config.clone(),
-            calibration,
+            mapping,
             challenger: None,
             frame: FrameNodes::default(),
             current: Arc::new(MapSnapshot::default()),
@@ -207,11 +209,12 @@ impl BlockMap {
             };
         }
         self.frame.fill(detection);
-        let status = if self.belongs(detection) {
+        let mapping = self.mapping.current();
+        let status = if self.belongs(detection, &mapping) {
             self.main.fuse(&self.frame);
             self.challenger = None;
             MapStatus::Fused
-        } else if self.challenge(detection) {
+        } else if self.challenge(detection, &mapping) {
             let (fusion, _) = self.challenger.take().expect("a challenger that won");
             self.main = fusion;
             self.current = Arc::new(MapSnapshot {
@@ -223,7 +226,7 @@ impl BlockMap {
             MapStatus::FarFromMap
         };
         let update = match status {
-            MapStatus::Fused | MapStatus::NewMap => self.publish(),
+            MapStatus::Fused | MapStatus::NewMap => self.publish(&mapping),
             _ => None,
         };
         MapFrame {
@@ -235,27 +238,28 @@ impl BlockMap {
 
     /// Whether the frame (in `self.frame`) is of the map's block where the map has it; a
     /// map with no confirmed node yet takes any confident frame.
-    fn belongs(&mut self, detection: &Detection) -> bool {
+    fn belongs(&mut self, detection: &Detection, mapping: &Mapping) -> bool {
         let reg = self.main.register(&self.frame);
-        self.main.next_id == 0 || self.agrees(&reg, detection)
+        self.main.next_id == 0 || self.agrees(&reg, detection, mapping)
     }
 
-    fn agrees(&self, reg: &fusion::Registration, detection: &Detection) -> bool {
+    fn agrees(&self, reg: &fusion::Registration, detection: &Detection, mapping: &Mapping) -> bool {
         let centre = [
             f64::from(detection.width.max(1) - 1) / 2.0,
             f64::from(detection.height.max(1) - 1) / 2.0,
         ];
-        let a = self.calibration.to_table(centre[0], centre[1]);
-        let b = self
-            .calibration
-            .to_table(centre[0] + reg.shift_px[0], centre[1] + reg.shift_px[1]);
+        let a = to_mm(mapping, centre);
+        let b = to_mm(
+            mapping,
+            [centre[0] + reg.shift_px[0], centre[1] + reg.shift_px[1]],
+        );
         let shift_mm = (a.0 - b.0).hypot(a.1 - b.1);
         reg.matched_share() >= self.config.min_match && shift_mm <= self.config.new_map_distance_mm
     }
 
     /// Feeds a frame far from the map to the challenger; true when it has agreed with
     /// enough frames in a row to become the map.
-    fn challenge(&mut self, detection: &Detection) -> bool {
+    fn challenge(&mut self, detection: &Detection, mapping: &Mapping) -> bool {
         let fresh = || {
             Fusion::new(
                 self.config.observations as usize,
@@ -265,7 +269,7 @@ impl BlockMap {
         let mut challenger = match self.challenger.take() {
             Some((mut fusion, run)) => {
                 let reg = fusion.register(&self.frame);
-                if self.agrees(&reg, detection) {
+                if self.agrees(&reg, detection, mapping) {
                     (fusion, run + 1)
                 } else {
                     let mut f = fresh();
@@ -287,9 +291,8 @@ impl BlockMap {
 
     /// Brings `current` up to date with the main tracks; a new version when a node or wall
     /// joined or a node moved by more than the tolerance.
-    fn publish(&mut self) -> Option<MapUpdate> {
+    fn publish(&mut self, mapping: &Mapping) -> Option<MapUpdate> {
         let now = self.main.frames;
-        let calibration = self.calibration;
         let tolerance = self.config.move_tolerance_mm;
         let snapshot = Arc::make_mut(&mut self.current);
         let mut delta = MapDelta {
@@ -320,7 +323,7 @@ impl BlockMap {
             let node = &mut snapshot.nodes[id as usize];
             node.seen = track.seen;
             node.age_frames = (now - track.last_frame) as u32;
-            let (x_mm, y_mm) = calibration.to_table(track.fused[0], track.fused[1]);
+            let (x_mm, y_mm) = to_mm(mapping, track.fused);
             let fresh = id as usize >= known;
             if fresh || (x_mm - node.x_mm).hypot(y_mm - node.y_mm) > tolerance {
                 *node = MapNode {
@@ -376,6 +379,11 @@ impl BlockMap {
             delta: (!first).then(|| Arc::new(delta)),
         })
     }
+}
+
+/// Machine mm of a pixel position; NaN where the mapping has none (behind the camera).
+fn to_mm(mapping: &Mapping, p: [f64; 2]) -> (f64, f64) {
+    mapping.to_mm(p[0], p[1]).unwrap_or((f64::NAN, f64::NAN))
 }
 
 impl MapSnapshot {
