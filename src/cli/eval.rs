@@ -177,8 +177,8 @@ pub fn table(report: &Report) -> String {
     let emits_edges = report.total.metrics.edge_precision.is_some();
     let mut out = format!("source: {}\n", report.source);
     let mut header = format!(
-        "{:<20} {:>6} {:>6} {:>6} {:>6} {:>6}",
-        "image", "node_P", "node_R", "F1", "rms", "p95"
+        "{:<20} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6}",
+        "image", "node_P", "node_R", "F1", "rms", "p95", "radial"
     );
     if emits_edges {
         header += &format!(" {:>6} {:>6}", "edge_P", "edge_R");
@@ -192,13 +192,14 @@ pub fn table(report: &Report) -> String {
     for row in report.images.iter().chain(std::iter::once(&report.total)) {
         let m = &row.metrics;
         out += &format!(
-            "{:<20} {} {} {} {} {}",
+            "{:<20} {} {} {} {} {} {}",
             row.stem,
             cell(m.node_precision, 6),
             cell(m.node_recall, 6),
             cell(m.node_f1, 6),
             cell(m.node_rms_px, 6),
-            cell(m.node_p95_px, 6)
+            cell(m.node_p95_px, 6),
+            cell(m.node_radial_px, 6)
         );
         if emits_edges {
             out += &format!(" {} {}", cell(m.edge_precision, 6), cell(m.edge_recall, 6));

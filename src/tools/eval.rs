@@ -4,7 +4,10 @@
 //!
 //! * **Nodes**: detected and truth nodes are matched one-to-one, greedily by increasing
 //!   distance, within r = max(2, 0.15 × `cell_size_px`). Precision, recall and F1 count the
-//!   matches; RMS and p95 (nearest rank) are over the matched distances.
+//!   matches; RMS and p95 (nearest rank) are over the matched distances. The mean radial
+//!   offset is the mean, over the matched pairs, of the detected node's offset from its truth
+//!   node along the direction away from the frame centre: a systematic pull toward the centre
+//!   (negative) or away from it, which scatter alone averages out.
 //! * **Edges** (only when the recipe emits edges): a detected edge is correct when both its
 //!   nodes are matched to truth nodes joined by a truth edge; each truth edge is credited
 //!   once, so a duplicated detected edge is a false one.
@@ -64,6 +67,11 @@ pub struct ImageScore {
     /// RMS and p95 say it).
     #[serde(skip)]
     pub matched_distances_px: Vec<f64>,
+    /// Of each matched pair, the detected node's offset from the truth node along the
+    /// direction away from the frame centre (the principal point of an uncalibrated camera),
+    /// pixels; pairs within a pixel of the centre have no direction and are left out.
+    #[serde(skip)]
+    pub matched_radial_px: Vec<f64>,
     /// Whether the recipe emitted any edge (edge metrics are reported only then).
     #[serde(skip)]
     pub emits_edges: bool,
@@ -90,6 +98,8 @@ pub struct Metrics {
     pub node_f1: Option<f64>,
     pub node_rms_px: Option<f64>,
     pub node_p95_px: Option<f64>,
+    /// Mean radial offset of the matched nodes, pixels (negative: pulled toward the centre).
+    pub node_radial_px: Option<f64>,
     pub edge_precision: Option<f64>,
     pub edge_recall: Option<f64>,
     pub wall_coverage: Option<f64>,
@@ -124,6 +134,13 @@ impl ImageScore {
     pub fn node_rms_px(&self) -> Option<f64> {
         let d = &self.matched_distances_px;
         (!d.is_empty()).then(|| (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt())
+    }
+
+    /// Mean of the matched nodes' radial offsets, pixels: a systematic pull toward or away from
+    /// the frame centre (perspective, inner faces) that the RMS does not tell from scatter.
+    pub fn node_radial_px(&self) -> Option<f64> {
+        let r = &self.matched_radial_px;
+        (!r.is_empty()).then(|| r.iter().sum::<f64>() / r.len() as f64)
     }
 
     /// 95th percentile (nearest rank) of the matched distances, pixels.
@@ -174,6 +191,7 @@ impl ImageScore {
             node_f1: self.node_f1(),
             node_rms_px: self.node_rms_px(),
             node_p95_px: self.node_p95_px(),
+            node_radial_px: self.node_radial_px(),
             edge_precision: self.edge_precision(),
             edge_recall: self.edge_recall(),
             wall_coverage: self.wall_coverage(),
@@ -190,6 +208,8 @@ impl ImageScore {
         self.nodes_border_ignored += other.nodes_border_ignored;
         self.matched_distances_px
             .extend_from_slice(&other.matched_distances_px);
+        self.matched_radial_px
+            .extend_from_slice(&other.matched_radial_px);
         self.emits_edges |= other.emits_edges;
         self.edges_truth += other.edges_truth;
         self.edges_detected += other.edges_detected;
@@ -279,9 +299,17 @@ pub fn score(detection: &Detection, truth: &Truth) -> ImageScore {
     let mut border_ignored = vec![false; detection.nodes.len()];
     for (i, m) in matching.iter().enumerate() {
         match m {
-            Some((_, d)) => {
+            Some((t, d)) => {
                 score.nodes_matched += 1;
                 score.matched_distances_px.push(*d);
+                let (tp, dp) = (truth_points[*t], detected_points[i]);
+                let (rx, ry) = (tp.x - 0.5 * (w - 1.0), tp.y - 0.5 * (h - 1.0));
+                let r = rx.hypot(ry);
+                if r >= 1.0 {
+                    score
+                        .matched_radial_px
+                        .push(((dp.x - tp.x) * rx + (dp.y - tp.y) * ry) / r);
+                }
             }
             None if near_margin(detected_points[i]) => {
                 score.nodes_border_ignored += 1;
