@@ -17,6 +17,11 @@ pub struct WallLine {
     pub residual: f32,
     /// Share of the samples along the wall where a ridge was found.
     pub support: f32,
+    /// Mean width of the ridge's run above its cut, pixels: the foil alone, or the foil and
+    /// the band of inner face that perspective shows beside it.
+    pub width: f32,
+    /// Mean offset of the run's middle from the ridge centre along the normal (-uy, ux).
+    pub mid_offset: f32,
 }
 
 /// How walls are sampled, in pixels.
@@ -197,7 +202,7 @@ pub fn fit_walls(
         }
         let (nx, ny) = (-uy, ux);
         scratch.clear();
-        let mut contrast_sum = 0f32;
+        let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
@@ -216,10 +221,12 @@ pub fn fit_walls(
                     *v = 255.0 - *v;
                 }
             }
-            if let Some((off, c)) = ridge_centre(profile, p.min_contrast, p.max_seam) {
-                let off = off - reach;
-                scratch.push([px + off * nx, py + off * ny, c]);
-                contrast_sum += c;
+            if let Some(r) = ridge_run(profile, p.min_contrast, p.max_seam) {
+                let off = r.centre - reach;
+                scratch.push([px + off * nx, py + off * ny, r.height]);
+                contrast_sum += r.height;
+                width_sum += r.right - r.left;
+                mid_sum += 0.5 * (r.left + r.right) - r.centre;
             }
         }
         let mut result = WallLine {
@@ -230,6 +237,8 @@ pub fn fit_walls(
             contrast: 0.0,
             residual: f32::INFINITY,
             support: 0.0,
+            width: 0.0,
+            mid_offset: 0.0,
         };
         if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
@@ -251,6 +260,8 @@ pub fn fit_walls(
                     contrast: contrast_sum / scratch.len() as f32,
                     residual: (r2 / sw.max(1e-6)).sqrt(),
                     support: scratch.len() as f32 / count as f32,
+                    width: width_sum / scratch.len() as f32,
+                    mid_offset: mid_sum / scratch.len() as f32,
                 };
             }
         }
@@ -275,6 +286,31 @@ pub fn fit_walls(
 /// assert!(ridge_centre(&[10.0, 20.0, 30.0, 40.0], 12.0, 2).is_none());
 /// ```
 pub fn ridge_centre(profile: &[f32], min_contrast: f32, max_seam: usize) -> Option<(f32, f32)> {
+    ridge_run(profile, min_contrast, max_seam).map(|r| (r.centre, r.height))
+}
+
+/// A ridge found in a profile, positions in samples from its start.
+#[derive(Debug, Clone, Copy)]
+pub struct Ridge {
+    /// Centroid of the part above the cut (see [`ridge_centre`]).
+    pub centre: f32,
+    pub height: f32,
+    /// Where the run above the cut begins and ends (linear between samples).
+    pub left: f32,
+    pub right: f32,
+}
+
+/// [`ridge_centre`] with the extent of the run above the cut.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::ridge_run;
+/// // A foil (the peak) with a plateau beside it: the run covers both, the centre leans
+/// // toward the plateau.
+/// let r = ridge_run(&[0.0, 0.0, 100.0, 80.0, 80.0, 80.0, 0.0, 0.0], 12.0, 2).unwrap();
+/// assert_eq!((r.left, r.right), (1.6, 5.25));
+/// assert!(r.centre > 3.0 && r.centre < 3.6, "{}", r.centre);
+/// ```
+pub fn ridge_run(profile: &[f32], min_contrast: f32, max_seam: usize) -> Option<Ridge> {
     let n = profile.len();
     let (mut peak_i, mut peak) = (0usize, f32::MIN);
     for (i, &v) in profile.iter().enumerate() {
@@ -355,7 +391,109 @@ pub fn ridge_centre(profile: &[f32], min_contrast: f32, max_seam: usize) -> Opti
         area += ar;
         moment += k as f32 * ar + mo;
     }
-    Some((moment / area.max(1e-6), height))
+    // Crossings of the cut just outside the run.
+    let left = if i0 > 0 {
+        let (a, b) = (profile[i0 - 1], profile[i0]);
+        (i0 - 1) as f32 + (cut - a) / (b - a).max(1e-6)
+    } else {
+        0.0
+    };
+    let right = if i1 + 1 < n {
+        let (a, b) = (profile[i1], profile[i1 + 1]);
+        i1 as f32 + (a - cut) / (a - b).max(1e-6)
+    } else {
+        (n - 1) as f32
+    };
+    Some(Ridge {
+        centre: moment / area.max(1e-6),
+        height,
+        left,
+        right,
+    })
+}
+
+/// Moves the lines of the accepted walls (`keep`) off the band of inner face that a tall
+/// block shows beside each top edge, away from the frame centre, and returns the band width
+/// per pixel of distance it found (0 when it found none).
+///
+/// A camera above the block sees each wall's plane from its top edge down to its bottom edge,
+/// which perspective puts closer to the principal point: the band seen across a wall is
+/// proportional to the wall's distance from that point along the wall's normal, `g`, and the
+/// top edge is its side away from the point. When the band is dark enough to join the ridge
+/// (a light table: the faces mirror the panel, a little darker), the run measured across each
+/// wall widens linearly with `g`; the slope of that line, over the walls of the frame, is the
+/// band per pixel of `g`, and the top edge lies half the band outward from the run's middle.
+/// The principal point is taken at the frame centre (no calibration here).
+pub fn correct_band_pull(
+    lines: &mut [WallLine],
+    keep: &[bool],
+    centre: [f32; 2],
+    reach: f32,
+) -> f32 {
+    /// Distance bins of the width-over-distance line: medians per bin, so the double walls
+    /// (a third of the walls, twice as wide) do not move it.
+    const BINS: usize = 8;
+    let outward = |l: &WallLine| {
+        let (nx, ny) = (-l.uy, l.ux);
+        (l.cx - centre[0]) * nx + (l.cy - centre[1]) * ny
+    };
+    let mut bins: [Vec<f32>; BINS] = Default::default();
+    for (l, _) in lines.iter().zip(keep).filter(|(l, k)| **k && l.width > 0.0) {
+        let g = outward(l).abs();
+        bins[((g / reach * BINS as f32) as usize).min(BINS - 1)].push(l.width);
+    }
+    // Weighted least squares on the bin medians.
+    let mut points = [[0f32; 3]; BINS];
+    let mut used = 0;
+    for (b, widths) in bins.iter_mut().enumerate() {
+        if widths.len() < 5 {
+            continue;
+        }
+        let mid = widths.len() / 2;
+        let median = *widths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+        points[used] = [
+            (b as f32 + 0.5) * reach / BINS as f32,
+            median,
+            widths.len() as f32,
+        ];
+        used += 1;
+    }
+    let points = &points[..used];
+    let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0f32, 0f32, 0f32, 0f32, 0f32);
+    for &[x, y, w] in points {
+        sw += w;
+        sx += w * x;
+        sy += w * y;
+        sxx += w * x * x;
+        sxy += w * x * y;
+    }
+    let var = sxx * sw - sx * sx;
+    if used < 4 || var <= 0.0 {
+        return 0.0;
+    }
+    let slope = (sxy * sw - sx * sy) / var;
+    let intercept = (sy - slope * sx) / sw;
+    let mean = sy / sw;
+    let (mut explained, mut total) = (0f32, 0f32);
+    for &[x, y, w] in points {
+        total += w * (y - mean).powi(2);
+        explained += w * (intercept + slope * x - mean).powi(2);
+    }
+    // A band is there when the widths follow the line (the drawn frames' spread of single
+    // and double walls does not) and it reaches, at the far corner, at least 3 px and the
+    // foil's own width: narrower ones are within the foils' own spread.
+    let band_at_corner = slope * reach;
+    if total <= 0.0 || explained < 0.7 * total || band_at_corner < intercept.max(3.0) {
+        return 0.0;
+    }
+    for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
+        let g = outward(l);
+        let shift = l.mid_offset + 0.5 * slope * g.abs() * g.signum();
+        let (nx, ny) = (-l.uy, l.ux);
+        l.cx += shift * nx;
+        l.cy += shift * ny;
+    }
+    slope
 }
 
 /// Places every node at the least-squares intersection of the lines of its accepted walls
@@ -451,6 +589,8 @@ mod tests {
             contrast: 100.0,
             residual: 0.1,
             support: 1.0,
+            width: 2.0,
+            mid_offset: 0.0,
         };
         let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
         let mut out = Vec::new();

@@ -323,6 +323,12 @@ impl GraphDetector {
                 .zip(&self.topo.walls)
                 .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
         );
+        let centre = [
+            0.5 * (gray.width() as f32 - 1.0),
+            0.5 * (gray.height() as f32 - 1.0),
+        ];
+        let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
+        fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach);
         fit::place_nodes(
             &self.topo,
             &self.lines,
