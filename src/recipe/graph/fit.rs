@@ -433,29 +433,33 @@ pub fn correct_band_pull(
     /// Distance bins of the width-over-distance line: medians per bin, so the double walls
     /// (a third of the walls, twice as wide) do not move it.
     const BINS: usize = 8;
+    /// Widths are counted in steps of 1/8 px up to 32 px, so the medians need no buffers.
+    const STEPS: usize = 256;
     let outward = |l: &WallLine| {
         let (nx, ny) = (-l.uy, l.ux);
         (l.cx - centre[0]) * nx + (l.cy - centre[1]) * ny
     };
-    let mut bins: [Vec<f32>; BINS] = Default::default();
+    let mut counts = [[0u32; STEPS]; BINS];
     for (l, _) in lines.iter().zip(keep).filter(|(l, k)| **k && l.width > 0.0) {
         let g = outward(l).abs();
-        bins[((g / reach * BINS as f32) as usize).min(BINS - 1)].push(l.width);
+        let bin = ((g / reach * BINS as f32) as usize).min(BINS - 1);
+        counts[bin][((l.width * 8.0) as usize).min(STEPS - 1)] += 1;
     }
     // Weighted least squares on the bin medians.
     let mut points = [[0f32; 3]; BINS];
     let mut used = 0;
-    for (b, widths) in bins.iter_mut().enumerate() {
-        if widths.len() < 5 {
+    for (b, hist) in counts.iter().enumerate() {
+        let n: u32 = hist.iter().sum();
+        if n < 5 {
             continue;
         }
-        let mid = widths.len() / 2;
-        let median = *widths.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
-        points[used] = [
-            (b as f32 + 0.5) * reach / BINS as f32,
-            median,
-            widths.len() as f32,
-        ];
+        let (mut seen, mut step) = (0u32, 0usize);
+        while 2 * (seen + hist[step]) < n {
+            seen += hist[step];
+            step += 1;
+        }
+        let median = (step as f32 + 0.5) / 8.0;
+        points[used] = [(b as f32 + 0.5) * reach / BINS as f32, median, n as f32];
         used += 1;
     }
     let points = &points[..used];
