@@ -102,6 +102,9 @@ struct Params {
     room_share: f64,
     table_albedo: f64,
     table_texture: f64,
+    /// A face sheet bonded under the block (lit from above only): the cells' floor is
+    /// rolled aluminium sheet of this albedo instead of the table.
+    bottom_skin: Option<f64>,
     /// Light panel: unevenness (relative), and the room light relative to the panel.
     panel_unevenness: f64,
     room_on_table: f64,
@@ -202,7 +205,12 @@ impl Params {
             noise_sigma: r.range(1.0, 2.0),
             shot: r.range(0.2, 0.4),
             jpeg_quality: r.chance(0.5).then(|| r.range(85.0, 95.0) as u8),
+            bottom_skin: None,
         };
+        // Drawn last, so the other values of a seed stay what they were without it.
+        if lighting == Lighting::Above && r.chance(0.3) {
+            p.bottom_skin = Some(r.range(0.3, 0.5));
+        }
         // A white horizontal surface in the open gets exactly 1.
         let key_cos = p.key_elevation_deg.to_radians().sin();
         p.area_share = 1.0 - p.key_share * key_cos - p.room_share;
@@ -635,7 +643,7 @@ impl<'a> Scene<'a> {
         let p = self.p;
         match p.lighting {
             Lighting::Above => {
-                let albedo = p.table_albedo
+                let albedo = p.bottom_skin.unwrap_or(p.table_albedo)
                     * (1.0
                         + p.table_texture
                             * texture::fractal(self.textures[0], q[0] / 2.0, q[1] / 2.0));
