@@ -28,6 +28,8 @@ enum Command {
     Eval(cli::eval::Args),
     /// Render synthetic honeycomb frames with exact ground truth.
     Synth(cli::synth::Args),
+    /// Calibrate the camera and the table from chessboard views.
+    Calibrate(cli::calibrate::Args),
     /// Pick recipe parameters for a new camera from a few unlabelled frames.
     Tune(cli::tune::Args),
     /// Validate a config file without starting anything.
@@ -63,6 +65,7 @@ fn main() {
         Command::Detect(a) => cli::detect::main(a),
         Command::Eval(a) => cli::eval::main(a),
         Command::Synth(a) => cli::synth::main(a),
+        Command::Calibrate(a) => cli::calibrate::main(a),
         Command::Tune(a) => cli::tune::main(a),
         Command::CheckConfig(a) => cli::check_config::main(a),
         Command::Devices(a) => cli::devices::main(a),

@@ -278,11 +278,15 @@ fn grow_from(points: &[[f64; 2]], seed: usize) -> Option<FoundGrid> {
         .collect();
     others.sort_by(|a, b| a.2.total_cmp(&b.2));
     let (_, a, la) = *others.first()?;
-    // The second direction: the nearest neighbour well away from ±a.
-    let (_, b, _) = *others.iter().skip(1).take(8).find(|(_, v, l)| {
-        let cos = (v[0] * a[0] + v[1] * a[1]) / (l * la);
-        cos.abs() < 0.5 && *l < 2.0 * la
-    })?;
+    // The second direction: of the near neighbours, the one most nearly perpendicular to a
+    // (a diagonal neighbour is as near under perspective, but further from perpendicular).
+    let cos = |v: [f64; 2], l: f64| ((v[0] * a[0] + v[1] * a[1]) / (l * la)).abs();
+    let (_, b, _) = *others
+        .iter()
+        .skip(1)
+        .take(8)
+        .filter(|(_, v, l)| cos(*v, *l) < 0.5 && *l < 1.7 * la)
+        .min_by(|x, y| cos(x.1, x.2).total_cmp(&cos(y.1, y.2)))?;
     // Handedness as the image's: a × b > 0 (x right, y down).
     let b = if a[0] * b[1] - a[1] * b[0] > 0.0 {
         b

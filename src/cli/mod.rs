@@ -2,6 +2,7 @@
 //! Each file owns one subcommand; its `main` returns an error for `main.rs` to print.
 
 pub mod bench;
+pub mod calibrate;
 pub mod check_config;
 pub mod controller_sim;
 pub mod demo;
