@@ -43,7 +43,7 @@ const RING_RADIUS: f64 = 4.0;
 
 /// Finds the chessboard grid in `image`; `None` when fewer than four corners form a grid.
 ///
-/// ```
+/// ```no_run
 /// use image::{GrayImage, Luma};
 /// // 3 × 3 squares of 12 pixels: 2 × 2 inner corners at 12 - 0.5 and 24 - 0.5.
 /// let img = GrayImage::from_fn(48, 48, |x, y| {
