@@ -34,11 +34,12 @@
 //! [`daemon`] assembles this from the config ([`daemon::config`]) for `run`, `replay` and
 //! `demo`, with systemd notification and logging; [`tools`] holds what works around
 //! detection (ground truth, evaluation, synthetic frames, tuning), and [`cli`] the
-//! subcommands. [`validate`] and [`error`] are the leaves every module may use.
+//! subcommands. [`validate`], [`error`] and [`backoff`] are the leaves every module may use.
 //!
 //! Pixel convention everywhere: pixel centres at integer coordinates, (0,0) is the centre of
 //! the top-left pixel, x right, y down.
 
+pub mod backoff;
 pub mod calib;
 pub mod cli;
 pub mod daemon;

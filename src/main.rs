@@ -47,7 +47,15 @@ enum Command {
 }
 
 fn main() {
-    let cli = Cli::parse();
+    let cli = Cli::try_parse().unwrap_or_else(|e| {
+        if !e.use_stderr() {
+            e.exit(); // --help and --version: their text on stdout, exit 0
+        }
+        // A bad command-line value is bad input like any other: one line, exit 2.
+        let text = e.to_string();
+        eprintln!("{}", text.lines().next().unwrap_or("error: bad arguments"));
+        std::process::exit(2);
+    });
     if !matches!(cli.command, Command::Run(_)) {
         // The tools write results to stdout, often into `head` or `jq`: a reader that goes
         // away ends them quietly, as it ends any Unix filter, instead of a panic in `println!`.
@@ -85,5 +93,17 @@ fn main() {
             .chain()
             .any(|cause| cause.downcast_ref::<honeycombd::InputError>().is_some());
         std::process::exit(if bad_input { 2 } else { 1 });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// clap checks the argument definitions (ids, conflicts, flattened groups) only when a
+    /// command is built in a debug build: build every subcommand here.
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        super::Cli::command().debug_assert();
     }
 }

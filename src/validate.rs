@@ -34,19 +34,35 @@ impl std::fmt::Display for Invalid {
     }
 }
 
-/// Checks `low <= value <= high`, naming the key otherwise.
+/// Checks `low <= value <= high`, naming the key otherwise. A value that compares with
+/// nothing (NaN) is refused too: every comparison with it is false, so a check written as
+/// "below `low` or above `high`" would let it through.
+///
+/// ```
+/// use honeycombd::validate::check_range;
+/// assert!(check_range("rho", 1.0, 0.1, 10.0).is_ok());
+/// let nan = check_range("rho", f64::NAN, 0.1, 10.0).unwrap_err();
+/// assert_eq!(nan.to_string(), "key `rho`: NaN is not a number; allowed: 0.1..=10");
+/// assert!(check_range("rho", f64::INFINITY, 0.1, 10.0).is_err());
+/// ```
 pub fn check_range<T: PartialOrd + std::fmt::Display>(
     key: &str,
     value: T,
     low: T,
     high: T,
 ) -> Result<(), Invalid> {
-    if value < low || value > high {
+    if value.partial_cmp(&value).is_none() {
+        return Err(Invalid::new(
+            key,
+            format!("{value} is not a number; allowed: {low}..={high}"),
+        ));
+    }
+    if value >= low && value <= high {
+        Ok(())
+    } else {
         Err(Invalid::new(
             key,
             format!("{value} is out of range {low}..={high}"),
         ))
-    } else {
-        Ok(())
     }
 }

@@ -73,7 +73,7 @@ fn streams_decodable_frames_from_a_live_device() {
         ..Default::default()
     };
     let mut camera = Camera::open(&config).unwrap();
-    assert_eq!(camera.state(), "streaming");
+    assert_eq!(camera.state().to_string(), "streaming");
     let mut decoder = Decoder::new();
     let mut gray = image::GrayImage::new(0, 0);
     let mut last_seq = None;

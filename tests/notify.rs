@@ -1,7 +1,9 @@
 //! The daemon's conversation with systemd, through the real binary and a real Unix datagram
 //! socket standing in for the service manager's `NOTIFY_SOCKET`: READY, then WATCHDOG pings
 //! and STATUS lines while results flow, STOPPING and a clean exit on SIGTERM; and no more
-//! WATCHDOG pings once the source stalls, though the process is still alive.
+//! WATCHDOG pings once the source stalls, though the process is still alive; and `run`
+//! without its camera alive and reporting STATUS but never READY, so systemd's start timeout
+//! and `Restart=` deal with it.
 
 use honeycombd::source::frame::{encode, PixelFormat, RawFrame};
 use honeycombd::source::recording::Writer;
@@ -64,21 +66,40 @@ impl Manager {
     /// Starts `honeycombd replay <small recording> --loop` under the fake manager, with a
     /// short statistics interval so STATUS lines come quickly.
     fn start(extra_env: &[(&str, &str)]) -> Manager {
+        Manager::spawn(
+            |dir| {
+                vec![
+                    "replay".into(),
+                    small_recording(dir).into(),
+                    "--loop".into(),
+                ]
+            },
+            "",
+            extra_env,
+        )
+    }
+
+    /// Starts the daemon with the arguments `args` makes in the test's directory, and a config
+    /// of `config` plus the short statistics interval.
+    fn spawn(
+        args: impl FnOnce(&Path) -> Vec<std::ffi::OsString>,
+        config: &str,
+        extra_env: &[(&str, &str)],
+    ) -> Manager {
         let dir = tempfile::tempdir().unwrap();
         let socket_path = dir.path().join("notify");
         let socket = UnixDatagram::bind(&socket_path).unwrap();
         socket
             .set_read_timeout(Some(Duration::from_millis(100)))
             .unwrap();
-        let config = dir.path().join("honeycombd.toml");
-        std::fs::write(&config, "[pipeline]\nstats_interval_s = 0.2\n").unwrap();
+        let config_path = dir.path().join("honeycombd.toml");
+        let config = format!("[pipeline]\nstats_interval_s = 0.2\n{config}");
+        std::fs::write(&config_path, config).unwrap();
 
         let mut child = Command::new(BIN)
-            .arg("replay")
-            .arg(small_recording(dir.path()))
-            .arg("--loop")
+            .args(args(dir.path()))
             .arg("--config")
-            .arg(&config)
+            .arg(&config_path)
             .env("NOTIFY_SOCKET", &socket_path)
             .env("WATCHDOG_USEC", WATCHDOG_USEC)
             .env_remove("WATCHDOG_PID")
@@ -201,8 +222,9 @@ fn looping_replay_tells_systemd_ready_watchdog_status_and_stopping() {
         "expected READY=1, 5 WATCHDOG=1 and STATUS= lines up to 20 results within 30 s, got {:?}",
         manager.received.iter().map(|m| &m.text).collect::<Vec<_>>()
     );
-    // READY comes before anything the running pipeline sends.
-    assert_eq!(manager.received[0].text, "READY=1");
+    // READY comes with the first result, before any watchdog ping.
+    let first = |text: &str| manager.received.iter().position(|m| m.text == text);
+    assert!(first("READY=1") < first("WATCHDOG=1"));
     let status = statuses(&manager.received).last().unwrap().text.clone();
     assert!(status.contains("fps"), "{status}");
     assert!(!status.contains('\n'), "{status}");
@@ -253,8 +275,8 @@ fn watchdog_pings_stop_when_the_source_stalls() {
         manager.receive_until(Duration::from_secs(30), |m| count(m, "WATCHDOG=1") >= 1),
         "the first results sent no WATCHDOG=1 within 30 s"
     );
-    assert_eq!(manager.received[0].text, "READY=1");
-    let ready_at = manager.received[0].at;
+    let ready = manager.received.iter().find(|m| m.text == "READY=1");
+    let ready_at = ready.expect("READY=1 with the first results").at;
     manager.receive_until(Duration::from_secs(3), |_| false);
     let watch_end = Instant::now();
 
@@ -283,6 +305,28 @@ fn watchdog_pings_stop_when_the_source_stalls() {
     );
 
     // A stalled source must not keep the daemon from stopping.
+    manager.terminate();
+    let status = manager.wait_exit(Duration::from_secs(2));
+    assert_eq!(status.code(), Some(0), "{}", manager.stderr_text());
+}
+
+#[test]
+fn run_without_its_camera_reports_status_but_never_ready_or_watchdog() {
+    let mut manager = Manager::spawn(
+        |_| vec!["run".into()],
+        "[camera]\ndevice = \"/dev/video-not-plugged-in\"\n",
+        &[],
+    );
+    // Far beyond the 400 ms watchdog interval: a ready daemon would have pinged by now.
+    manager.receive_until(Duration::from_secs(3), |_| false);
+    let texts: Vec<&str> = manager.received.iter().map(|m| m.text.as_str()).collect();
+    assert_eq!(count(&manager.received, "READY=1"), 0, "{texts:?}");
+    assert_eq!(count(&manager.received, "WATCHDOG=1"), 0, "{texts:?}");
+    assert!(
+        statuses(&manager.received)
+            .any(|s| s.text.contains("camera lost") || s.text.contains("camera reopening")),
+        "STATUS should say what the daemon waits for: {texts:?}"
+    );
     manager.terminate();
     let status = manager.wait_exit(Duration::from_secs(2));
     assert_eq!(status.code(), Some(0), "{}", manager.stderr_text());

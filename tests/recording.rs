@@ -103,7 +103,7 @@ fn yuyv_round_trip_is_exact() {
         assert_eq!(frame.data.len(), (W * H * 2) as usize);
         assert_eq!(&frame.to_gray().unwrap(), img);
     }
-    assert_eq!(replay.state(), "ended");
+    assert_eq!(replay.state().to_string(), "ended");
     assert_eq!(replay.counters().bad, 0);
 }
 

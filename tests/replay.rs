@@ -10,6 +10,8 @@ use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_honeycombd");
@@ -333,4 +335,48 @@ fn a_run_of_corrupt_frames_is_logged_once_and_counted_whole() {
     );
     let last = stderr.lines().find(|l| l.contains("stopped:")).unwrap();
     assert!(last.contains("bad 30"), "{last}");
+}
+
+#[test]
+fn replay_with_serial_opens_the_link_to_the_controller() {
+    let recording = bundled_recordings()[0].clone();
+    let pty = honeycombd::link::pty_pair().unwrap();
+    let (stop, frames) = (Arc::new(AtomicBool::new(false)), Arc::new(Mutex::new(0u64)));
+    let controller = {
+        let (stop, frames) = (stop.clone(), frames.clone());
+        let mut port = pty.controller;
+        std::thread::spawn(move || {
+            let options = honeycombd::link::sim::SimOptions::default();
+            honeycombd::link::sim::run_controller(&mut port, &options, &stop, |event| {
+                if let honeycombd::link::sim::Event::Frame(_) = event {
+                    *frames.lock().unwrap() += 1;
+                }
+            })
+        })
+    };
+    let child = Command::new(BIN)
+        .arg("replay")
+        .arg(&recording)
+        .args(["--loop", "--realtime", "--serial"])
+        .arg(&pty.path)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while *frames.lock().unwrap() == 0 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on the child this test spawned and has not reaped.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    controller.join().unwrap().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        *frames.lock().unwrap() > 0,
+        "the controller heard nothing from `replay --serial`: {stderr}"
+    );
+    drop(pty.hold);
 }

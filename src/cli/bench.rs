@@ -53,8 +53,8 @@ pub struct Args {
     #[arg(long)]
     pub pipeline_only: bool,
     /// Config file; its `recipe.name` (default `graph`) runs in the pipeline.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
     /// Print one JSON object per frame and recipe instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -175,7 +175,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if cfg!(debug_assertions) {
         eprintln!("honeycombd bench: this is a debug build; figures mean little (use --release)");
     }
-    let config = Config::load_or_default(args.config.as_ref())?;
+    let config = args.config.load()?;
     if !(args.pipeline_fps >= 0.0 && args.pipeline_fps.is_finite()) {
         return Err(crate::input_error(format!(
             "--pipeline-fps {}: must be a rate of 0 (as fast as possible) or more",
@@ -184,7 +184,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     let mut frames = Vec::new();
     for path in &args.frames {
-        frames.push((path.display().to_string(), super::read_image(path)?));
+        frames.push((
+            path.display().to_string(),
+            super::read_image(path, &config)?,
+        ));
     }
     if frames.is_empty() {
         for preset in SYNTH_PRESETS {
@@ -507,6 +510,7 @@ pub fn replay_recording(
         crate::source::recording::ReplayOptions {
             realtime: false,
             looping: true,
+            max_frame_pixels: config.pipeline.max_frame_pixels,
         },
     )?;
     let source = Paced {
@@ -606,8 +610,8 @@ impl Source for Paced {
         Ok(next)
     }
 
-    fn state(&self) -> &'static str {
-        "replay"
+    fn state(&self) -> crate::source::SourceState {
+        crate::source::SourceState::Replay
     }
 
     fn counters(&self) -> SourceCounters {

@@ -69,7 +69,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut views = Vec::new();
     let mut names = Vec::new();
     for (k, path) in paths.iter().enumerate() {
-        let image = super::read_image(path)?;
+        let image = super::read_image(path, &crate::daemon::config::Config::default())?;
         let dims = (image.width(), image.height());
         if *size.get_or_insert(dims) != dims {
             return Err(crate::input_error(format!(

@@ -15,8 +15,8 @@ pub struct Args {
     /// Serial device to listen on (the daemon's `[serial] port` is the other end).
     #[arg(long)]
     pub port: PathBuf,
-    #[arg(long, default_value_t = 115_200)]
-    pub baud: u32,
+    #[command(flatten)]
+    pub baud: super::BaudArg,
     /// One JSON line per map version on stdout; everything else goes to stderr.
     #[arg(long)]
     pub json: bool,
@@ -44,7 +44,7 @@ fn parse_percent(text: &str) -> Result<f64, String> {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let mut port = crate::link::open_tool_port(&args.port, args.baud)?;
+    let mut port = crate::link::open_tool_port(&args.port, args.baud.rate)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);

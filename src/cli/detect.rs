@@ -2,7 +2,6 @@
 //! `docs/json.md`), optionally with stage timings, every intermediate stage image and an
 //! overlay of the result.
 
-use crate::daemon::config::Config;
 use crate::recipe::{self, Trace};
 use anyhow::Context;
 use std::io::Write;
@@ -14,11 +13,10 @@ pub struct Args {
     /// PNG, JPEG or PGM images.
     #[arg(required = true)]
     pub images: Vec<PathBuf>,
-    /// Recipe name (default from the config: `graph`).
-    #[arg(long)]
-    pub recipe: Option<String>,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub recipe: super::RecipeArg,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
     /// Write the JSON here (`-` for stdout, the default).
     #[arg(long)]
     pub json: Option<String>,
@@ -35,9 +33,15 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let config = Config::load_or_default(args.config.as_ref())?;
-    let mut detector = recipe::detector(&config.recipe, args.recipe.as_deref())?;
+    let config = args.config.load()?;
+    let mut detector = recipe::detector(&config.recipe, args.recipe.name.as_deref())?;
     let mapping = config.mapping()?.current();
+    if let Some(overlay) = args.overlay.as_ref().filter(|p| p.is_dir()) {
+        return Err(crate::input_error(format!(
+            "--overlay {}: is a directory; give the PNG file to write",
+            overlay.display()
+        )));
+    }
     if let Some(dir) = &args.stages {
         std::fs::create_dir_all(dir).map_err(|e| {
             crate::input_error(format!(
@@ -50,7 +54,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut results = Vec::new();
     let mut failures = Vec::new();
     for path in &args.images {
-        let gray = match super::read_image(path) {
+        let gray = match super::read_image(path, &config) {
             Ok(g) => g,
             Err(e) => {
                 failures.push(e);
@@ -154,8 +158,14 @@ fn write_json(target: Option<&str>, json: &serde_json::Value) -> anyhow::Result<
             out.write_all(text.as_bytes())
                 .context("writing JSON to stdout")?;
         }
-        Some(path) => std::fs::write(path, text)
-            .map_err(|e| crate::input_error(format!("{path}: cannot write JSON: {e}")))?,
+        Some(path) => {
+            // A path that cannot be created is a bad value (exit 2); a file that then cannot
+            // be written (a full disk) fails like stdout does (exit 1).
+            let mut file = std::fs::File::create(path)
+                .map_err(|e| crate::input_error(format!("{path}: cannot create: {e}")))?;
+            file.write_all(text.as_bytes())
+                .with_context(|| format!("{path}: cannot write JSON"))?;
+        }
     }
     Ok(())
 }

@@ -11,19 +11,30 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let devices = if args.devices.is_empty() {
-        video_nodes()
-    } else {
-        args.devices
-    };
+    let named = !args.devices.is_empty();
+    let devices = if named { args.devices } else { video_nodes() };
     if devices.is_empty() {
         println!("no V4L2 devices (/dev/video*)");
         return Ok(());
     }
+    // A node found by the scan that cannot be described is a line of the listing; a device
+    // the user named that is no camera is bad input, reported once the others are listed.
+    let mut failures = Vec::new();
     for path in devices {
-        print!("{}", describe(&path));
+        match describe(&path) {
+            Ok(text) => print!("{text}"),
+            Err(line) if named => failures.push(line),
+            Err(line) => print!("{line}\n\n"),
+        }
     }
-    Ok(())
+    match failures.len() {
+        0 => Ok(()),
+        1 => Err(crate::input_error(failures.remove(0))),
+        n => Err(crate::input_error(format!(
+            "{n} devices failed; first: {}",
+            failures[0]
+        ))),
+    }
 }
 
 /// `/dev/video*` in numeric order.
@@ -60,18 +71,17 @@ fn stable_links(path: &Path) -> Vec<PathBuf> {
     links
 }
 
-/// The text block for one device; errors become a line in it, so one broken device does not
-/// hide the others.
-fn describe(path: &Path) -> String {
+/// The text block for one device, or the one line saying why it cannot be described.
+fn describe(path: &Path) -> Result<String, String> {
     use std::fmt::Write;
     let mut out = String::new();
     let device = match v4l::Device::with_path(path) {
         Ok(d) => d,
-        Err(e) => return format!("{}: cannot open: {e}\n\n", path.display()),
+        Err(e) => return Err(format!("{}: cannot open: {e}", path.display())),
     };
     let caps = match device.query_caps() {
         Ok(c) => c,
-        Err(e) => return format!("{}: not a V4L2 device: {e}\n\n", path.display()),
+        Err(e) => return Err(format!("{}: not a V4L2 device: {e}", path.display())),
     };
     let _ = writeln!(
         out,
@@ -90,7 +100,7 @@ fn describe(path: &Path) -> String {
     let _ = writeln!(out, "  capabilities: {}", caps.capabilities);
     if !capture {
         let _ = writeln!(out, "  not a single-plane capture device\n");
-        return out;
+        return Ok(out);
     }
     match query_formats(&device) {
         Ok(formats) => {
@@ -138,5 +148,5 @@ fn describe(path: &Path) -> String {
         out.push('\n');
     }
     out.push('\n');
-    out
+    Ok(out)
 }

@@ -1,7 +1,6 @@
 //! `honeycombd eval`: scores a recipe, or detections made by another program, against the
 //! ground truth of a directory of frames, with the metrics of [`crate::tools::eval`].
 
-use crate::daemon::config::Config;
 use crate::recipe::detection::Detection;
 use crate::recipe::Trace;
 use crate::tools::eval::{self, ImageScore, Metrics};
@@ -15,14 +14,13 @@ pub struct Args {
     /// Directory of STEM.png with STEM.truth.json.
     #[arg(long)]
     pub truth_dir: PathBuf,
-    /// Recipe to run (default: the config's `recipe.name`).
-    #[arg(long, conflicts_with = "detections")]
-    pub recipe: Option<String>,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub recipe: super::RecipeArg,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
     /// Score the detection JSON files STEM.json in this directory (made by `detect --json` or
     /// another program) instead of running a recipe.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "recipe")]
     pub detections: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -70,13 +68,17 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
             )
         }
         None => {
-            let config = Config::load_or_default(args.config.as_ref())?;
-            let name = args.recipe.clone().unwrap_or(config.recipe.name.clone());
+            let config = args.config.load()?;
+            let name = args
+                .recipe
+                .name
+                .clone()
+                .unwrap_or(config.recipe.name.clone());
             let mut detector = crate::recipe::detector(&config.recipe, Some(&name))?;
             let truth_dir = args.truth_dir.clone();
             let detect = move |stem: &str| {
                 let path = truth_dir.join(format!("{stem}.png"));
-                let gray = super::read_image(&path)?;
+                let gray = super::read_image(&path, &config)?;
                 Ok(detector.detect(&gray, &mut Trace::default()))
             };
             (name, Box::new(detect))

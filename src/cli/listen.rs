@@ -17,15 +17,15 @@ pub struct Args {
     /// Serial device to read.
     #[arg(long)]
     pub port: PathBuf,
-    #[arg(long, default_value_t = 115_200)]
-    pub baud: u32,
+    #[command(flatten)]
+    pub baud: super::BaudArg,
     /// Also print each frame's bytes in hex.
     #[arg(long)]
     pub hex: bool,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let mut port = crate::link::open_tool_port(&args.port, args.baud)?;
+    let mut port = crate::link::open_tool_port(&args.port, args.baud.rate)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);

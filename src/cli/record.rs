@@ -22,8 +22,8 @@ pub struct Args {
     /// Recording directory to create.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
 }
 
 /// Giving up when the camera delivers nothing for this long keeps `record` from hanging on a
@@ -34,7 +34,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.frames == 0 {
         return Err(crate::input_error("--frames: must be at least 1"));
     }
-    let all = crate::daemon::config::Config::load_or_default(args.config.as_ref())?;
+    let all = args.config.load()?;
     crate::daemon::logging::init(&all.logging);
     let mut config = all.camera;
     config.device = args.device.clone();

@@ -1,7 +1,6 @@
 //! `honeycombd replay SOURCE`: a recording, an image directory or one image through the same
 //! pipeline and sinks as the live daemon. Flags override the config.
 
-use crate::daemon::config::Config;
 use crate::source::recording::{Replay, ReplayOptions};
 use std::path::PathBuf;
 
@@ -9,9 +8,8 @@ use std::path::PathBuf;
 pub struct Args {
     /// A recording directory, a directory of PNG/JPEG/PGM images, or one image.
     pub source: PathBuf,
-    /// Config file (default /etc/honeycombd/honeycombd.toml when it exists).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
     /// Write JSON lines here (`-` for stdout).
     #[arg(long)]
     pub json: Option<String>,
@@ -27,15 +25,12 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let mut config = Config::load_or_default(args.config.as_ref())?;
+    let mut config = args.config.load()?;
     if let Some(json) = args.json {
         config.output.json = json;
     }
     if let Some(port) = args.serial {
-        anyhow::bail!(
-            "--serial {}: the serial sink is not wired yet",
-            port.display()
-        );
+        config.serial.port = port.display().to_string();
     }
     crate::daemon::logging::init(&config.logging);
     let notifier = crate::daemon::notify::Notifier::from_env()?;
@@ -45,6 +40,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         ReplayOptions {
             realtime: args.realtime,
             looping: args.looping,
+            max_frame_pixels: config.pipeline.max_frame_pixels,
         },
     )?;
     let mapping = config.mapping()?;

@@ -12,21 +12,21 @@ pub struct Args {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Recipe to tune: `graph` (the default) or `paper`.
-    #[arg(long)]
-    pub recipe: Option<String>,
+    #[command(flatten)]
+    pub recipe: super::RecipeArg,
     /// Config whose `[recipe.graph]` is the starting point.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: super::ConfigArg,
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let config = crate::daemon::config::Config::load_or_default(args.config.as_ref())?;
+    let config = args.config.load()?;
     let frames = args
         .frames
         .iter()
-        .map(|path| super::read_image(path))
+        .map(|path| super::read_image(path, &config))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let recipe = args.recipe.as_deref().unwrap_or("graph");
+    let recipe = args.recipe.name.as_deref().unwrap_or("graph");
     let (text, steps) = match recipe {
         "graph" => {
             let (best, steps) = crate::tools::tune::tune(&frames, &config.recipe.graph);

@@ -43,7 +43,8 @@ impl Config {
         }
     }
 
-    /// Parses and validates config text; the error names the key path and the reason.
+    /// Parses and validates config text; the error names the key path and the reason, and
+    /// for a number its key's type cannot hold (`workers = -1`) the range the key allows.
     pub fn parse(text: &str) -> Result<Config, String> {
         let deserializer = toml::Deserializer::new(text);
         let config: Config = serde_path_to_error::deserialize(deserializer).map_err(|e| {
@@ -55,10 +56,16 @@ impl Config {
                 .map(|s| format!(" (line {})", text[..s.start].lines().count().max(1)))
                 .unwrap_or_default();
             if path == "." || path.is_empty() {
-                format!("{reason}{line}")
-            } else {
-                format!("key `{path}`: {reason}{line}")
+                return format!("{reason}{line}");
             }
+            let allowed = if reason.starts_with("invalid value: integer") {
+                allowed_range(text, &path)
+                    .map(|range| format!("; allowed: {range}"))
+                    .unwrap_or_default()
+            } else {
+                String::new()
+            };
+            format!("key `{path}`: {reason}{line}{allowed}")
         })?;
         config.validate().map_err(|i| i.to_string())?;
         Ok(config)
@@ -89,6 +96,35 @@ impl Config {
     }
 }
 
+/// The range the integer key at `path` allows, as its own range check states it: the config
+/// is validated again with the largest value the key's type holds in its place (the check
+/// lives with the section's owner, so it is asked rather than repeated here).
+fn allowed_range(text: &str, path: &str) -> Option<String> {
+    let mut doc: toml::Table = toml::from_str(text).ok()?;
+    for big in [i64::MAX, u32::MAX.into(), u16::MAX.into(), u8::MAX.into()] {
+        let (parents, key) = path.rsplit_once('.').unwrap_or(("", path));
+        let mut table = &mut doc;
+        for part in parents.split('.').filter(|p| !p.is_empty()) {
+            table = table.get_mut(part)?.as_table_mut()?;
+        }
+        table.insert(key.to_string(), toml::Value::Integer(big));
+        let probe = toml::to_string(&doc).ok()?;
+        let Some(config) = toml::from_str::<Config>(&probe).ok() else {
+            continue;
+        };
+        let invalid = config.validate().err()?;
+        return (invalid.key == path)
+            .then(|| {
+                invalid
+                    .reason
+                    .split_once("out of range ")
+                    .map(|(_, r)| r.to_string())
+            })
+            .flatten();
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,9 +143,65 @@ mod tests {
     }
 
     #[test]
+    fn a_number_its_type_cannot_hold_names_the_allowed_range() {
+        let err = Config::parse("[pipeline]\nworkers = -1\n").unwrap_err();
+        assert!(
+            err.contains("pipeline.workers") && err.ends_with("allowed: 0..=256"),
+            "{err}"
+        );
+        let err = Config::parse("[serial]\nbaud = -5\n").unwrap_err();
+        assert!(err.ends_with("allowed: 50..=12000000"), "{err}");
+    }
+
+    #[test]
     fn wrong_type_is_named_with_its_path() {
         let err = Config::parse("[pipeline]\nworkers = \"many\"\n").unwrap_err();
         assert!(err.contains("pipeline.workers"), "{err}");
+    }
+
+    /// The dotted paths of every float key in `value`, with its place in an array if any.
+    fn float_keys(value: &toml::Value, path: &str, out: &mut Vec<(String, Option<usize>)>) {
+        match value {
+            toml::Value::Float(_) => out.push((path.to_string(), None)),
+            toml::Value::Array(items) if items.iter().all(|v| v.is_float()) => {
+                out.extend((0..items.len()).map(|i| (path.to_string(), Some(i))));
+            }
+            toml::Value::Table(table) => {
+                for (key, v) in table {
+                    let path = if path.is_empty() {
+                        key.clone()
+                    } else {
+                        format!("{path}.{key}")
+                    };
+                    float_keys(v, &path, out);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn every_float_key_refuses_values_that_are_not_finite_numbers() {
+        let defaults = toml::Value::try_from(Config::default()).unwrap();
+        let mut keys = Vec::new();
+        float_keys(&defaults, "", &mut keys);
+        assert!(keys.len() >= 15, "{keys:?}");
+        for (key, index) in &keys {
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                let mut config = defaults.clone();
+                let mut slot = &mut config;
+                for part in key.split('.') {
+                    slot = slot.get_mut(part).unwrap();
+                }
+                if let Some(i) = index {
+                    slot = slot.get_mut(*i).unwrap();
+                }
+                *slot = toml::Value::Float(bad);
+                let text = toml::to_string(&config).unwrap();
+                let err = Config::parse(&text).expect_err(&format!("{key} = {bad} was accepted"));
+                assert!(err.contains(key.as_str()), "{key} = {bad}: {err}");
+            }
+        }
     }
 
     #[test]

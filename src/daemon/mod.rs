@@ -20,17 +20,32 @@ use crate::source::Source;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-/// Sends `WATCHDOG=1` only when a result reaches the sinks, so a stalled camera or a dead
-/// worker stops the pings and systemd restarts the service.
-struct NotifyObserver(Notifier);
+/// Sends `READY=1` with the first result that reaches the sinks and `WATCHDOG=1` with every
+/// later one (rate-limited by the notifier), so a stalled camera or a dead worker stops the
+/// pings and systemd restarts the service.
+///
+/// READY waits for a result rather than for the camera to open: a daemon started without
+/// its camera (unplugged, driver not loaded, a device class not granted yet) is then not
+/// ready, `systemctl start` waits, and `TimeoutStartSec=` fails the start so `Restart=` tries
+/// again with a fresh start, which is also when systemd grants device classes whose driver
+/// has loaded since. Ready without a camera would instead count as running while nothing is
+/// detected, until the watchdog, which only runs once ready, kills it.
+struct NotifyObserver {
+    notifier: Notifier,
+    ready: bool,
+}
 
 impl Observer for NotifyObserver {
     fn result_delivered(&mut self) {
-        self.0.watchdog();
+        if !self.ready {
+            self.notifier.ready();
+            self.ready = true;
+        }
+        self.notifier.watchdog();
     }
 
     fn statistics(&mut self, stats: &Stats) {
-        self.0.status(&stats.summary());
+        self.notifier.status(&stats.summary());
     }
 }
 
@@ -74,7 +89,8 @@ pub fn sinks_from_config(
 }
 
 /// Runs `source` through the pipeline into `sinks` until the source ends or a signal arrives.
-/// `READY=1` goes out here: the source is open and the sinks (serial port included) are set up.
+/// `READY=1` goes out with the first result (see [`NotifyObserver`]); `STATUS=` lines go out
+/// from the start, so `systemctl status` shows what a daemon that is not ready waits for.
 /// Every node leaves the workers with its millimetres from `mapping` (at the block height in
 /// use when its frame was detected).
 pub fn serve(
@@ -100,11 +116,13 @@ pub fn serve(
             })
         },
         sinks,
-        observer: Box::new(NotifyObserver(notifier.clone())),
+        observer: Box::new(NotifyObserver {
+            notifier: notifier.clone(),
+            ready: false,
+        }),
         hooks: TestHooks::from_env(),
         map: crate::map::BlockMap::new(&config.map, mapping.clone()),
     };
-    notifier.ready();
     log::info!(
         "started: recipe {}, {} workers, source {}",
         config.recipe.name,

@@ -12,7 +12,7 @@ use crate::map::{BlockMap, MapStatus};
 use crate::recipe::{Detect, Trace};
 use crate::sink::{FrameResult, Sink};
 use crate::source::frame::{Decoder, RawFrame};
-use crate::source::{Next, Source, SourceCounters};
+use crate::source::{Next, Source, SourceCounters, SourceState};
 use crate::validate::{check_range, Invalid};
 use crossbeam_channel::{bounded, unbounded, Receiver, Sender, TryRecvError, TrySendError};
 use image::GrayImage;
@@ -35,6 +35,8 @@ pub struct PipelineConfig {
     pub queue: usize,
     /// Seconds between statistics log lines (0 = never).
     pub stats_interval_s: f64,
+    /// Frames (and image files) of more pixels are refused before they are decoded.
+    pub max_frame_pixels: u64,
 }
 
 impl Default for PipelineConfig {
@@ -43,6 +45,7 @@ impl Default for PipelineConfig {
             workers: 0,
             queue: 1,
             stats_interval_s: 10.0,
+            max_frame_pixels: crate::source::frame::DEFAULT_MAX_FRAME_PIXELS,
         }
     }
 }
@@ -52,6 +55,7 @@ impl PipelineConfig {
         check_range("workers", self.workers, 0, 256)?;
         check_range("queue", self.queue, 1, 64)?;
         check_range("stats_interval_s", self.stats_interval_s, 0.0, 86400.0)?;
+        check_range("max_frame_pixels", self.max_frame_pixels, 1, 1_000_000_000)?;
         Ok(())
     }
 
@@ -150,7 +154,7 @@ struct Shared {
     frames_in: AtomicU64,
     dropped: AtomicU64,
     bad: AtomicU64,
-    source: Mutex<(SourceCounters, &'static str)>,
+    source: Mutex<(SourceCounters, SourceState)>,
     rejections: Mutex<Rejections>,
 }
 
@@ -288,6 +292,7 @@ impl Pipeline {
         };
         let worker_threads = spawn_workers(
             detectors,
+            config.max_frame_pixels,
             &frame_rx,
             &outcome_tx,
             (&pool_tx, &pool_rx),
@@ -298,7 +303,7 @@ impl Pipeline {
 
         let mut stage = OrderingStage::new(&config, workers, sinks, observer, shared, pool_tx);
         stage.map = Some(map);
-        stage.run(&outcome_rx, &stop);
+        stage.run(&outcome_rx);
 
         let capture_result = capture
             .join()
@@ -325,6 +330,7 @@ fn gray_pool(workers: usize) -> anyhow::Result<(Sender<GrayImage>, Receiver<Gray
 
 fn spawn_workers(
     detectors: Vec<Box<dyn Detect>>,
+    max_frame_pixels: u64,
     frame_rx: &Receiver<Queued>,
     outcome_tx: &Sender<Outcome>,
     (pool_tx, pool_rx): (&Sender<GrayImage>, &Receiver<GrayImage>),
@@ -338,7 +344,7 @@ fn spawn_workers(
             thread::Builder::new()
                 .name(format!("worker-{i}"))
                 .spawn(move || {
-                    let mut decoder = Decoder::new();
+                    let mut decoder = Decoder::with_max_pixels(max_frame_pixels);
                     // Take a buffer before a frame: while the sinks hold every buffer, frames
                     // stay in the queue, where capture can still drop the oldest.
                     while let Ok(gray) = pool_rx.recv() {
@@ -376,6 +382,44 @@ impl Orderer {
     }
 }
 
+/// A sink's failures. A side output that fails (a removed directory, a full disk) must not
+/// stop detection or the serial link, nor fill the log at the frame rate: its first failure
+/// is logged, the rest are counted, and it is tried again with every result, so it recovers
+/// by itself once the cause is gone. The run's result reports what was not written.
+#[derive(Default)]
+struct SinkFailures {
+    /// Results this sink failed on, in the whole run.
+    count: u64,
+    /// Whether the last attempt failed (so a recovery is logged once, too).
+    failing: bool,
+    first: Option<anyhow::Error>,
+}
+
+impl SinkFailures {
+    fn record(&mut self, outcome: anyhow::Result<()>) {
+        match outcome {
+            Ok(()) if self.failing => {
+                self.failing = false;
+                log::info!(
+                    "output works again ({} results not written so far)",
+                    self.count
+                );
+            }
+            Ok(()) => {}
+            Err(e) => {
+                self.count += 1;
+                if !self.failing {
+                    log::error!(
+                        "{e:#} (detection goes on; the output is retried with every result and its failures are counted)"
+                    );
+                    self.failing = true;
+                }
+                self.first.get_or_insert(e);
+            }
+        }
+    }
+}
+
 /// The pipeline's last stage, on the calling thread: [`Orderer`] restores frame order,
 /// [`OrderingStage::deliver`] hands each result to the sinks, and the statistics and
 /// rejection summaries go out at their intervals.
@@ -383,6 +427,8 @@ struct OrderingStage {
     orderer: Orderer,
     map: Option<BlockMap>,
     sinks: Vec<Box<dyn Sink>>,
+    /// One per sink, in the same order.
+    failures: Vec<SinkFailures>,
     observer: Box<dyn Observer>,
     shared: Arc<Shared>,
     /// Where delivered grey buffers go back to the workers.
@@ -390,7 +436,6 @@ struct OrderingStage {
     /// Queue wait, decode, detect and capture-to-sink latencies.
     rings: [LatencyRing; 4],
     stats: Stats,
-    first_error: Option<anyhow::Error>,
     started: Instant,
     stats_interval: Option<Duration>,
     interval_start: Instant,
@@ -414,6 +459,7 @@ impl OrderingStage {
         OrderingStage {
             orderer: Orderer::default(),
             map: None,
+            failures: sinks.iter().map(|_| SinkFailures::default()).collect(),
             sinks,
             observer,
             shared,
@@ -423,7 +469,6 @@ impl OrderingStage {
                 workers,
                 ..Stats::default()
             },
-            first_error: None,
             started: Instant::now(),
             stats_interval,
             interval_start: Instant::now(),
@@ -436,7 +481,7 @@ impl OrderingStage {
     }
 
     /// Takes outcomes until every worker and the capture thread have ended.
-    fn run(&mut self, outcomes: &Receiver<Outcome>, stop: &AtomicBool) {
+    fn run(&mut self, outcomes: &Receiver<Outcome>) {
         loop {
             let timeout = self
                 .stats_interval
@@ -451,9 +496,6 @@ impl OrderingStage {
                 }
                 Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
                 Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
-            }
-            if self.first_error.is_some() {
-                stop.store(true, Ordering::Relaxed);
             }
             self.report_if_due();
         }
@@ -513,13 +555,8 @@ impl OrderingStage {
             result.map_update = seen.update;
             result.map = snapshot.clone();
         }
-        for sink in self.sinks.iter_mut() {
-            if let Err(e) = sink.accept(&result) {
-                if self.first_error.is_none() {
-                    log::error!("{e:#}");
-                    self.first_error = Some(e);
-                }
-            }
+        for (sink, failures) in self.sinks.iter_mut().zip(&mut self.failures) {
+            failures.record(sink.accept(&result));
         }
         self.stats.frames_out += 1;
         self.observer.result_delivered();
@@ -565,8 +602,9 @@ impl OrderingStage {
         stats.frames_in = shared.frames_in.load(Ordering::Relaxed);
         stats.dropped = shared.dropped.load(Ordering::Relaxed);
         stats.bad = shared.bad.load(Ordering::Relaxed);
+        stats.unwritten = self.failures.iter().map(|f| f.count).sum();
         stats.source = counters;
-        stats.source_state = state.to_string();
+        stats.source_state = state;
         let seconds = since.elapsed().as_secs_f64().max(1e-9);
         stats.fps_in = (stats.frames_in - base.0) as f64 / seconds;
         stats.fps_out = (stats.frames_out - base.1) as f64 / seconds;
@@ -583,14 +621,22 @@ impl OrderingStage {
             self.summarise_rejections();
         }
         self.refresh(self.started, (0, 0));
-        for sink in self.sinks.iter_mut() {
+        let mut first_error = None;
+        for (sink, failures) in self.sinks.iter_mut().zip(&mut self.failures) {
             sink.statistics(&self.stats);
-            if let Err(e) = sink.finish() {
-                self.first_error.get_or_insert(e);
+            let finished = sink.finish();
+            if let Some(e) = failures.first.take() {
+                first_error.get_or_insert(e.context(format!(
+                    "{} of {} results not written",
+                    failures.count, self.stats.frames_out
+                )));
+            }
+            if let Err(e) = finished {
+                first_error.get_or_insert(e);
             }
         }
         capture_result?;
-        match self.first_error {
+        match first_error {
             Some(e) => Err(e),
             None => Ok(self.stats),
         }
@@ -762,8 +808,8 @@ mod tests {
                 data,
             }))
         }
-        fn state(&self) -> &'static str {
-            "memory"
+        fn state(&self) -> SourceState {
+            SourceState::Replay
         }
         fn counters(&self) -> SourceCounters {
             SourceCounters::default()
@@ -802,6 +848,7 @@ mod tests {
                 workers,
                 queue: 2,
                 stats_interval_s: 0.0,
+                ..PipelineConfig::default()
             },
             make_detector: Box::new(|| Ok(Box::new(FirstPixel) as Box<dyn Detect>)),
             sinks: vec![Box::new(Collect(seen.clone()))],
@@ -851,6 +898,59 @@ mod tests {
     }
 
     #[test]
+    fn a_failing_sink_is_retried_and_stops_neither_detection_nor_the_other_sinks() {
+        /// Fails on frames 2 to 5, as an output whose directory is gone for a while.
+        struct Flaky(Arc<Mutex<Vec<u64>>>);
+        impl Sink for Flaky {
+            fn accept(&mut self, r: &FrameResult) -> anyhow::Result<()> {
+                if (2..6).contains(&r.seq) {
+                    anyhow::bail!("flaky.json: cannot write");
+                }
+                self.0.lock().unwrap().push(r.seq);
+                Ok(())
+            }
+        }
+        let (seen, written) = (
+            Arc::new(Mutex::new(Vec::new())),
+            Arc::new(Mutex::new(Vec::new())),
+        );
+        let pipeline = Pipeline {
+            config: PipelineConfig {
+                workers: 2,
+                queue: 64,
+                stats_interval_s: 0.0,
+                ..PipelineConfig::default()
+            },
+            make_detector: Box::new(|| Ok(Box::new(FirstPixel) as Box<dyn Detect>)),
+            sinks: vec![
+                Box::new(Flaky(written.clone())),
+                Box::new(Collect(seen.clone())),
+            ],
+            map: BlockMap::new(&Default::default(), test_mapping()),
+            observer: Box::new(()),
+            hooks: TestHooks::default(),
+        };
+        let source = MemorySource {
+            next: 0,
+            count: 10,
+            interval: Duration::ZERO,
+        };
+        let err = pipeline
+            .run(Box::new(source), Arc::new(AtomicBool::new(false)))
+            .unwrap_err();
+        assert_eq!(
+            format!("{err:#}"),
+            "4 of 10 results not written: flaky.json: cannot write"
+        );
+        assert_eq!(
+            seen.lock().unwrap().len(),
+            10,
+            "the other sink got every result"
+        );
+        assert_eq!(*written.lock().unwrap(), vec![0, 1, 6, 7, 8, 9]);
+    }
+
+    #[test]
     fn corrupt_frames_are_counted_and_the_rest_go_on() {
         struct Truncating(MemorySource);
         impl Source for Truncating {
@@ -864,8 +964,8 @@ mod tests {
                     other => other,
                 })
             }
-            fn state(&self) -> &'static str {
-                "memory"
+            fn state(&self) -> SourceState {
+                SourceState::Replay
             }
             fn counters(&self) -> SourceCounters {
                 SourceCounters::default()
@@ -877,6 +977,7 @@ mod tests {
                 workers: 2,
                 queue: 64,
                 stats_interval_s: 0.0,
+                ..PipelineConfig::default()
             },
             make_detector: Box::new(|| Ok(Box::new(FirstPixel) as Box<dyn Detect>)),
             sinks: vec![Box::new(Collect(seen.clone()))],

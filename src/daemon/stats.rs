@@ -2,7 +2,7 @@
 //! of the last interval, and the one-line summary for the log and systemd's STATUS=. A leaf
 //! of the daemon: the pipeline fills them in, sinks and observers read them.
 
-use crate::source::SourceCounters;
+use crate::source::{SourceCounters, SourceState};
 use serde::Serialize;
 
 /// Latency percentiles of one stage over the last statistics interval, in milliseconds.
@@ -23,9 +23,11 @@ pub struct Stats {
     pub dropped: u64,
     /// Frames the source or the decoder rejected as corrupt.
     pub bad: u64,
+    /// Results some sink failed to write (a full disk, a removed directory).
+    pub unwritten: u64,
     /// Counters of the source itself (stale frames skipped, re-opens).
     pub source: SourceCounters,
-    pub source_state: String,
+    pub source_state: SourceState,
     pub fps_in: f64,
     pub fps_out: f64,
     pub queue_wait_ms: Percentiles,
@@ -46,8 +48,12 @@ pub struct Stats {
 impl Stats {
     /// The one-line summary used in the log and in systemd's STATUS=.
     pub fn summary(&self) -> String {
+        let unwritten = match self.unwritten {
+            0 => String::new(),
+            n => format!(", {n} results not written"),
+        };
         format!(
-            "fps in {:.1} out {:.1}, frames {} in {} out, dropped {}, bad {}, skipped {}, camera {}, latency p50 {:.1} ms p99 {:.1} ms, low confidence {}, far from map {}, map {} v{} ({} nodes)",
+            "fps in {:.1} out {:.1}, frames {} in {} out, dropped {}, bad {}, skipped {}, camera {}, latency p50 {:.1} ms p99 {:.1} ms, low confidence {}, far from map {}, map {} v{} ({} nodes){unwritten}",
             self.fps_in,
             self.fps_out,
             self.frames_in,

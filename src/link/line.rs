@@ -91,7 +91,7 @@ impl Direction {
             };
             self.credit -= 1.0;
             self.count += 1;
-            let nth = self.every_nth > 0 && self.count % self.every_nth == 0;
+            let nth = self.every_nth > 0 && self.count.is_multiple_of(self.every_nth);
             if nth || (self.rate > 0.0 && rng.unit() < self.rate) {
                 b ^= (rng.below(255) + 1) as u8;
                 self.damaged += 1;

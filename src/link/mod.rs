@@ -37,6 +37,7 @@ pub mod mapwire;
 pub mod protocol;
 pub mod sim;
 
+use crate::backoff::Backoff;
 use crate::calib::SharedMapping;
 use crate::link::mapwire::{Transfer, WireMap};
 use crate::link::protocol::{CameraState, Decoder, Encoder, Message, Mode, Status};
@@ -590,7 +591,7 @@ impl Link {
     }
 
     fn run(mut self) {
-        let mut backoff = Duration::from_millis(self.config.reopen_min_ms);
+        let mut backoff = Backoff::new(self.config.reopen_min_ms, self.config.reopen_max_ms);
         let mut opened_before = false;
         let mut logged_failure = false;
         loop {
@@ -607,14 +608,13 @@ impl Link {
                     if inbox.shutdown {
                         break;
                     }
-                    drop(self.shared.wake.wait_timeout(inbox, backoff));
-                    backoff = (backoff * 2).min(Duration::from_millis(self.config.reopen_max_ms));
+                    drop(self.shared.wake.wait_timeout(inbox, backoff.next_delay()));
                     continue;
                 }
             };
             log::info!("serial port {} open", self.config.port);
             logged_failure = false;
-            backoff = Duration::from_millis(self.config.reopen_min_ms);
+            backoff.reset();
             {
                 let mut inbox = self.shared.lock();
                 if opened_before {

@@ -18,26 +18,31 @@ struct JsonLine<'a> {
     detection: &'a Detection,
 }
 
-/// Writes one JSON object per result and flushes it, so a reader (or a crash) never sees
-/// half a line and the last result is out before the process exits.
+/// Writes one JSON object per result with one write, so a reader (or a crash) never sees
+/// half a line and the last result is out before the process exits. A failed write leaves
+/// nothing behind to be written later: the next line starts clean.
 pub struct JsonSink {
     out: Box<dyn Write + Send>,
+    /// The file's path, or `stdout`, for error messages.
     target: String,
+    /// The line being written, kept across results.
+    line: Vec<u8>,
 }
 
 impl JsonSink {
     /// `-` is stdout; anything else is a file, created or truncated.
     pub fn open(target: &str) -> anyhow::Result<JsonSink> {
-        let out: Box<dyn Write + Send> = if target == "-" {
-            Box::new(std::io::stdout())
+        let (out, target): (Box<dyn Write + Send>, String) = if target == "-" {
+            (Box::new(std::io::stdout()), "stdout".into())
         } else {
             let file = std::fs::File::create(target)
                 .map_err(|e| crate::input_error(format!("{target}: cannot create: {e}")))?;
-            Box::new(std::io::BufWriter::new(file))
+            (Box::new(file), target.into())
         };
         Ok(JsonSink {
             out,
-            target: target.to_string(),
+            target,
+            line: Vec::new(),
         })
     }
 }
@@ -53,14 +58,18 @@ impl Sink for JsonSink {
             map_version: result.map.version,
             detection: &result.detection,
         };
-        serde_json::to_writer(&mut self.out, &line)?;
-        self.out.write_all(b"\n")?;
+        self.line.clear();
+        serde_json::to_writer(&mut self.line, &line)?;
+        self.line.push(b'\n');
         self.out
-            .flush()
-            .map_err(|e| anyhow::anyhow!("{}: write failed: {e}", self.target))
+            .write_all(&self.line)
+            .and_then(|()| self.out.flush())
+            .map_err(|e| anyhow::anyhow!("{}: cannot write JSON: {e}", self.target))
     }
 
     fn finish(&mut self) -> anyhow::Result<()> {
-        Ok(self.out.flush()?)
+        self.out
+            .flush()
+            .map_err(|e| anyhow::anyhow!("{}: cannot write JSON: {e}", self.target))
     }
 }

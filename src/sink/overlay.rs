@@ -90,7 +90,7 @@ impl OverlaySink {
 
 impl Sink for OverlaySink {
     fn accept(&mut self, result: &FrameResult) -> anyhow::Result<()> {
-        let due = self.count % self.every == 0;
+        let due = self.count.is_multiple_of(self.every);
         self.count = self.count.wrapping_add(1);
         if !due {
             return Ok(());

@@ -6,6 +6,7 @@ use crate::daemon::stats::Stats;
 use crate::link::protocol::CameraState;
 use crate::link::{SerialSink, StatusInput};
 use crate::sink::{FrameResult, Sink};
+use crate::source::SourceState;
 
 /// The serial link as a pipeline sink: map versions are handed to the link's own thread, so
 /// a slow or absent controller never holds up the pipeline.
@@ -23,20 +24,13 @@ impl Sink for LinkSink {
     }
 
     fn statistics(&mut self, stats: &Stats) {
-        let camera = match stats.source_state.as_str() {
-            "streaming" => CameraState::Streaming,
-            "lost" | "reopening" => CameraState::Lost,
-            "stalled" => CameraState::Stalled,
-            "replay" | "ended" => CameraState::Replay,
-            _ => CameraState::Unknown,
-        };
         if let Some(link) = &self.0 {
             link.update_status(StatusInput {
                 fps_in: stats.fps_in,
                 fps_out: stats.fps_out,
                 drops: stats.dropped,
                 low_confidence: 0,
-                camera,
+                camera: camera_state(stats.source_state),
             });
         }
     }
@@ -50,5 +44,37 @@ impl Sink for LinkSink {
             );
         }
         Ok(())
+    }
+}
+
+/// The source's state as the controller's STATUS message carries it.
+fn camera_state(state: SourceState) -> CameraState {
+    match state {
+        SourceState::Starting => CameraState::Unknown,
+        SourceState::Streaming => CameraState::Streaming,
+        SourceState::Stalled => CameraState::Stalled,
+        SourceState::Lost | SourceState::Reopening => CameraState::Lost,
+        SourceState::Replay | SourceState::Ended => CameraState::Replay,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_source_state_has_its_status_code() {
+        let codes = [
+            (SourceState::Starting, 0),
+            (SourceState::Streaming, 1),
+            (SourceState::Stalled, 2),
+            (SourceState::Lost, 3),
+            (SourceState::Reopening, 3),
+            (SourceState::Replay, 4),
+            (SourceState::Ended, 4),
+        ];
+        for (state, code) in codes {
+            assert_eq!(camera_state(state) as u8, code, "{state}");
+        }
     }
 }

@@ -99,6 +99,34 @@ impl std::fmt::Display for PixelFormat {
     }
 }
 
+/// Frames of more pixels than this are refused before anything is allocated for them, unless
+/// `[pipeline]` `max_frame_pixels` says otherwise: 40 million is an 8K frame with room to
+/// spare, and keeps a frame's buffers (raw bytes, grey image, detection scratch) far from
+/// what a small machine can allocate. A file header that claims more is refused in
+/// milliseconds instead of aborting the process when the allocation fails.
+pub const DEFAULT_MAX_FRAME_PIXELS: u64 = 40_000_000;
+
+/// Refuses a `width`×`height` frame of more than `max_pixels` pixels, naming the config key
+/// that sets the limit.
+///
+/// ```
+/// use honeycombd::source::frame::check_pixels;
+/// assert!(check_pixels(1920, 1080, 40_000_000).is_ok());
+/// let err = check_pixels(20_000, 20_000, 40_000_000).unwrap_err();
+/// assert!(err.to_string().starts_with("20000x20000 is 400000000 pixels"), "{err}");
+/// ```
+pub fn check_pixels(width: u32, height: u32, max_pixels: u64) -> Result<(), FrameError> {
+    let pixels = width as u64 * height as u64;
+    if pixels > max_pixels {
+        return Err(FrameError::TooLarge {
+            width,
+            height,
+            max_pixels,
+        });
+    }
+    Ok(())
+}
+
 /// One captured frame, still in the camera's pixel format.
 #[derive(Debug, Clone)]
 pub struct RawFrame {
@@ -128,6 +156,12 @@ pub enum FrameError {
     BadJpeg(String),
     #[error("zero-size frame")]
     Empty,
+    #[error("{width}x{height} is {} pixels, more than the limit of {max_pixels} (`pipeline.max_frame_pixels`)", *width as u64 * *height as u64)]
+    TooLarge {
+        width: u32,
+        height: u32,
+        max_pixels: u64,
+    },
 }
 
 impl RawFrame {
@@ -187,15 +221,31 @@ pub fn validate(
 
 /// Decodes raw frames to grey images, keeping its scratch buffer between frames so that the
 /// steady state allocates nothing beyond what the JPEG decoder needs internally.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Decoder {
     /// An MJPEG frame with the standard Huffman tables spliced in.
     jpeg: Vec<u8>,
+    /// Larger frames are refused before their grey image is allocated.
+    max_pixels: u64,
+}
+
+impl Default for Decoder {
+    fn default() -> Decoder {
+        Decoder::with_max_pixels(DEFAULT_MAX_FRAME_PIXELS)
+    }
 }
 
 impl Decoder {
     pub fn new() -> Decoder {
         Decoder::default()
+    }
+
+    /// A decoder that refuses frames of more than `max_pixels` pixels (the config's limit).
+    pub fn with_max_pixels(max_pixels: u64) -> Decoder {
+        Decoder {
+            jpeg: Vec::new(),
+            max_pixels,
+        }
     }
 
     /// Decodes `frame` into `out`, resizing `out` only when the frame size changes. GREY is
@@ -221,6 +271,7 @@ impl Decoder {
     /// assert_eq!(gray, gray_image!(10, 20; 30, 40));
     /// ```
     pub fn decode(&mut self, frame: &RawFrame, out: &mut GrayImage) -> Result<(), FrameError> {
+        check_pixels(frame.width, frame.height, self.max_pixels)?;
         frame.validate()?;
         let (width, height) = (frame.width, frame.height);
         if out.dimensions() != (width, height) {
@@ -345,6 +396,24 @@ const SOI: u8 = 0xD8;
 const EOI: u8 = 0xD9;
 const SOS: u8 = 0xDA;
 const DHT: u8 = 0xC4;
+
+/// Checks that `data` is a whole JPEG (SOI, segments up to a frame header, EOI at the end)
+/// and gives its size from the frame header, without decoding it: JPEG decoders return the
+/// part of a truncated file they could read as if it were the image.
+///
+/// ```
+/// use honeycombd::source::frame::jpeg_size;
+/// let mut jpeg = Vec::new();
+/// image::codecs::jpeg::JpegEncoder::new(&mut jpeg)
+///     .encode_image(&image::GrayImage::new(16, 8))
+///     .unwrap();
+/// assert_eq!(jpeg_size(&jpeg).unwrap(), (16, 8));
+/// assert!(jpeg_size(&jpeg[..jpeg.len() - 40]).is_err());
+/// ```
+pub fn jpeg_size(data: &[u8]) -> Result<(u32, u32), FrameError> {
+    let header = scan_jpeg(data)?;
+    Ok((header.width, header.height))
+}
 
 /// Walks the marker segments of a JPEG up to its first scan, checking SOI, EOI and that the
 /// segments fit in the buffer.

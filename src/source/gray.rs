@@ -8,18 +8,22 @@ use std::path::Path;
 
 /// Reads a PNG, JPEG or PGM file and reduces it to grey with [`to_gray`]. The error is one
 /// line that names the file and what is wrong with it (missing, empty, another format,
-/// truncated or corrupt, zero-size), for the tools to report and for a replay of an image
-/// directory to count as a rejected frame.
+/// truncated or corrupt, zero-size, more than `max_pixels` pixels), for the tools to report
+/// and for a replay of an image directory to count as a rejected frame. The size is read
+/// from the file's header and checked before anything is decoded.
 ///
 /// ```
 /// use honeycombd::source::gray::read_image;
 /// let dir = tempfile::tempdir().unwrap();
 /// let path = dir.path().join("empty.png");
 /// std::fs::write(&path, b"").unwrap();
-/// let error = read_image(&path).unwrap_err();
+/// let error = read_image(&path, 1000).unwrap_err();
 /// assert!(error.ends_with("empty.png: empty file, not an image"), "{error}");
+/// image::GrayImage::new(40, 30).save(&path).unwrap();
+/// assert!(read_image(&path, 1200).is_ok());
+/// assert!(read_image(&path, 1199).unwrap_err().contains("40x30 is 1200 pixels"));
 /// ```
-pub fn read_image(path: &Path) -> Result<GrayImage, String> {
+pub fn read_image(path: &Path, max_pixels: u64) -> Result<GrayImage, String> {
     let fail = |what: String| format!("{}: {what}", path.display());
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
     if bytes.is_empty() {
@@ -35,11 +39,21 @@ pub fn read_image(path: &Path) -> Result<GrayImage, String> {
             "{format:?} images are not supported (PNG, JPEG or PGM)"
         )));
     }
-    let img = image::load_from_memory_with_format(&bytes, format).map_err(|e| {
+    let corrupt = |e: String| {
         fail(format!(
             "cannot decode {format:?} image (truncated or corrupt?): {e}"
         ))
-    })?;
+    };
+    if format == image::ImageFormat::Jpeg {
+        crate::source::frame::jpeg_size(&bytes).map_err(|e| corrupt(e.to_string()))?;
+    }
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(&bytes), format);
+    let (width, height) = reader()
+        .into_dimensions()
+        .map_err(|e| corrupt(e.to_string()))?;
+    crate::source::frame::check_pixels(width, height, max_pixels)
+        .map_err(|e| fail(e.to_string()))?;
+    let img = reader().decode().map_err(|e| corrupt(e.to_string()))?;
     if img.width() == 0 || img.height() == 0 {
         return Err(fail(format!(
             "zero-size image ({}x{})",

@@ -32,12 +32,48 @@ pub struct SourceCounters {
     pub reopens: u64,
 }
 
+/// What a source is doing, for the statistics line, STATUS= and the serial link's STATUS
+/// message: one type from the source to the wire, so no state is lost or misspelt on the way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceState {
+    /// Not polled yet.
+    #[default]
+    Starting,
+    /// Frames arrive.
+    Streaming,
+    /// The camera is there (it opens) but sends no frames.
+    Stalled,
+    /// The camera failed or went away; re-opening has not failed yet.
+    Lost,
+    /// The camera is gone and re-open attempts fail.
+    Reopening,
+    /// Frames come from a recording or image files.
+    Replay,
+    /// A finite source has delivered everything.
+    Ended,
+}
+
+impl std::fmt::Display for SourceState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SourceState::Starting => "starting",
+            SourceState::Streaming => "streaming",
+            SourceState::Stalled => "stalled",
+            SourceState::Lost => "lost",
+            SourceState::Reopening => "reopening",
+            SourceState::Replay => "replay",
+            SourceState::Ended => "ended",
+        })
+    }
+}
+
 /// A source of frames in the camera's own pixel format.
 pub trait Source: Send {
     /// The next frame, or why there is none. `Err` is fatal (the source cannot go on).
     fn next(&mut self) -> anyhow::Result<Next>;
-    /// Short state for STATUS lines: `streaming`, `lost`, `reopening`, `replay`, ...
-    fn state(&self) -> &'static str;
+    /// What the source is doing, for STATUS.
+    fn state(&self) -> SourceState;
     fn counters(&self) -> SourceCounters;
     /// Whether frames keep coming whether or not anyone takes them (a camera, a replay in
     /// real time). The pipeline never makes such a source wait and drops frames instead; a

@@ -18,10 +18,13 @@
 //! [`Replay`] is the [`Source`] over such a recording, a directory of PNG/JPEG/PGM images or
 //! one image. A frame whose bytes are corrupt is [`Next::Bad`] (logged and counted) and the
 //! replay goes on; a malformed index or a missing frame file is an error naming the file and
-//! line, reported when the replay is opened.
+//! line, reported when the replay is opened. A pass in which every frame was bad ends the
+//! replay with an error (there is nothing to detect, and a loop would spin), and so does a
+//! loop whose sequence numbers would pass `u64::MAX`.
 
-use crate::source::frame::{PixelFormat, RawFrame};
-use crate::source::{Next, Source, SourceCounters};
+use crate::source::frame::{check_pixels, PixelFormat, RawFrame};
+use crate::source::gray::read_image;
+use crate::source::{Next, Source, SourceCounters, SourceState};
 use crate::tools::truth::Truth;
 use anyhow::Context;
 use std::io::Write;
@@ -224,10 +227,19 @@ pub fn read_index(dir: &Path) -> anyhow::Result<Vec<Entry>> {
                 ));
             }
         }
-        if !dir.join(&entry.file).is_file() {
+        let frame_path = dir.join(&entry.file);
+        let problem = match std::fs::metadata(&frame_path) {
+            Ok(m) if m.is_file() => None,
+            Ok(_) => Some("not a regular file".to_string()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                Some("missing frame file".to_string())
+            }
+            Err(e) => Some(format!("cannot read: {e}")),
+        };
+        if let Some(problem) = problem {
             return Err(crate::input_error(format!(
-                "{}: missing frame file (named in {} line {number})",
-                dir.join(&entry.file).display(),
+                "{}: {problem} (named in {} line {number})",
+                frame_path.display(),
                 path.display()
             )));
         }
@@ -243,13 +255,25 @@ pub fn read_index(dir: &Path) -> anyhow::Result<Vec<Entry>> {
 }
 
 /// How a replay runs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReplayOptions {
     /// Deliver frames at their recorded timing instead of as fast as possible.
     pub realtime: bool,
     /// Start again at the end. Sequence numbers and timestamps keep increasing across loops,
     /// so downstream order and latency figures stay meaningful.
     pub looping: bool,
+    /// Frames and image files of more pixels are bad frames, refused before they are read.
+    pub max_frame_pixels: u64,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> ReplayOptions {
+        ReplayOptions {
+            realtime: false,
+            looping: false,
+            max_frame_pixels: crate::source::frame::DEFAULT_MAX_FRAME_PIXELS,
+        }
+    }
 }
 
 /// One frame of a replay.
@@ -264,6 +288,8 @@ enum Item {
 /// them down.
 #[derive(Debug)]
 pub struct Replay {
+    /// What was opened, for messages.
+    source: PathBuf,
     dir: PathBuf,
     items: Vec<Item>,
     options: ReplayOptions,
@@ -277,6 +303,9 @@ pub struct Replay {
     clock_start: Option<(Instant, u64)>,
     counters: SourceCounters,
     ended: bool,
+    /// Whether the current pass has delivered a good frame, and why the last bad one was bad.
+    good_in_pass: bool,
+    last_bad: String,
 }
 
 const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "pgm"];
@@ -329,6 +358,11 @@ impl Replay {
             }
             let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
             (dir, vec![Item::Image(path.to_path_buf())])
+        } else if path.exists() {
+            return Err(crate::input_error(format!(
+                "{}: not a recording, an image directory or an image file",
+                path.display()
+            )));
         } else {
             return Err(crate::input_error(format!(
                 "{}: no such file or directory",
@@ -337,6 +371,7 @@ impl Replay {
         };
         let (seq_span, time_span_us) = spans(&items);
         Ok(Replay {
+            source: path.to_path_buf(),
             dir,
             items,
             options,
@@ -347,6 +382,8 @@ impl Replay {
             clock_start: None,
             counters: SourceCounters::default(),
             ended: false,
+            good_in_pass: false,
+            last_bad: String::new(),
         })
     }
 
@@ -405,6 +442,10 @@ impl Replay {
             Item::Recorded(entry) => {
                 let seq = entry.seq + loop_seq;
                 let path = self.dir.join(&entry.file);
+                let size = check_pixels(entry.width, entry.height, self.options.max_frame_pixels);
+                if let Err(e) = size {
+                    return Ok(Err((seq, format!("{}: {e}", path.display()))));
+                }
                 let data = std::fs::read(&path).map_err(|e| {
                     crate::input_error(format!("{}: cannot read frame file: {e}", path.display()))
                 })?;
@@ -434,7 +475,7 @@ impl Replay {
             }
             Item::Image(path) => {
                 let seq = position as u64 + loop_seq;
-                Ok(match crate::source::gray::read_image(path) {
+                Ok(match read_image(path, self.options.max_frame_pixels) {
                     Ok(gray) => Ok(RawFrame {
                         seq,
                         timestamp_us: 0,
@@ -463,7 +504,11 @@ fn spans(items: &[Item]) -> (u64, u64) {
     } else {
         100_000
     };
-    (last.seq - first.seq + 1, duration + interval.max(1))
+    // A span that does not fit stops the replay before its first loop (see `next_pass`).
+    (
+        (last.seq - first.seq).saturating_add(1),
+        duration.saturating_add(interval.max(1)),
+    )
 }
 
 fn truth_path(dir: &Path, item: &Item) -> PathBuf {
@@ -476,15 +521,48 @@ fn truth_path(dir: &Path, item: &Item) -> PathBuf {
     }
 }
 
+impl Replay {
+    /// At the end of a pass: the end of the replay, or the start of the next loop. A pass
+    /// without one good frame is an error, as is a loop whose numbers would not fit.
+    fn next_pass(&mut self) -> anyhow::Result<Option<Next>> {
+        if !self.good_in_pass {
+            return Err(crate::input_error(format!(
+                "{}: none of its {} frames could be used; the last: {}",
+                self.source.display(),
+                self.items.len(),
+                self.last_bad
+            )));
+        }
+        if !self.options.looping {
+            self.ended = true;
+            return Ok(Some(Next::End));
+        }
+        let loops = self.loops + 1;
+        let (last_seq, last_time) = match self.items.last() {
+            Some(Item::Recorded(e)) => (e.seq, e.timestamp_us),
+            _ => (self.items.len() as u64 - 1, 0),
+        };
+        let fits = |last: u64, span: u64| loops.checked_mul(span).and_then(|o| o.checked_add(last));
+        if fits(last_seq, self.seq_span).is_none() || fits(last_time, self.time_span_us).is_none() {
+            return Err(crate::input_error(format!(
+                "{}: after {loops} passes the sequence numbers or timestamps of another loop \
+                 would pass u64::MAX (last seq {last_seq}); stopping rather than wrapping",
+                self.source.display()
+            )));
+        }
+        self.position = 0;
+        self.loops = loops;
+        self.good_in_pass = false;
+        Ok(None)
+    }
+}
+
 impl Source for Replay {
     fn next(&mut self) -> anyhow::Result<Next> {
         if self.position == self.items.len() {
-            if !self.options.looping {
-                self.ended = true;
-                return Ok(Next::End);
+            if let Some(end) = self.next_pass()? {
+                return Ok(end);
             }
-            self.position = 0;
-            self.loops += 1;
         }
         let item_time = match &self.items[self.position] {
             Item::Recorded(e) => Some(e.timestamp_us + self.loops * self.time_span_us),
@@ -504,20 +582,24 @@ impl Source for Replay {
         let read = self.read(self.position)?;
         self.position += 1;
         Ok(match read {
-            Ok(frame) => Next::Frame(frame),
+            Ok(frame) => {
+                self.good_in_pass = true;
+                Next::Frame(frame)
+            }
             Err((seq, reason)) => {
                 log::debug!("replay: frame {seq} is bad: {reason}");
                 self.counters.bad += 1;
+                self.last_bad.clone_from(&reason);
                 Next::Bad { seq, reason }
             }
         })
     }
 
-    fn state(&self) -> &'static str {
+    fn state(&self) -> SourceState {
         if self.ended {
-            "ended"
+            SourceState::Ended
         } else {
-            "replay"
+            SourceState::Replay
         }
     }
 

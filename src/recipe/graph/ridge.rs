@@ -228,7 +228,8 @@ fn tail_mean(hist: &[u32; 256], share: f64) -> f64 {
 }
 
 /// Otsu's threshold of the non-zero part of a response histogram: the level that best splits
-/// wall responses from noise responses.
+/// wall responses from noise responses, for `response >= level` (one above the vision
+/// library's class boundary, so 1 when nothing splits), 255 when every response is zero.
 pub fn otsu_nonzero(values: &[u8]) -> u8 {
     // Four histograms so that runs of equal values do not serialise on one counter.
     let mut parts = [[0u32; 256]; 4];
@@ -246,32 +247,10 @@ pub fn otsu_nonzero(values: &[u8]) -> u8 {
         *count = parts.iter().map(|p| p[v] as u64).sum();
     }
     hist[0] = 0;
-    let total: u64 = hist.iter().sum();
-    if total == 0 {
+    if hist.iter().all(|&count| count == 0) {
         return 255;
     }
-    let sum_all: f64 = hist
-        .iter()
-        .enumerate()
-        .map(|(v, &c)| v as f64 * c as f64)
-        .sum();
-    let (mut w0, mut sum0, mut best, mut best_t) = (0f64, 0f64, -1f64, 1u8);
-    for (t, &count) in hist.iter().enumerate().take(255).skip(1) {
-        w0 += count as f64;
-        sum0 += t as f64 * count as f64;
-        let w1 = total as f64 - w0;
-        if w0 == 0.0 || w1 == 0.0 {
-            continue;
-        }
-        let m0 = sum0 / w0;
-        let m1 = (sum_all - sum0) / w1;
-        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
-        if between > best {
-            best = between;
-            best_t = (t + 1) as u8;
-        }
-    }
-    best_t
+    crate::recipe::vision::threshold::otsu_level_of_histogram(&hist).saturating_add(1)
 }
 
 /// Robust noise level of an image: the standard deviation that the median absolute difference

@@ -1150,7 +1150,7 @@ mod tests {
         for y in 1..h - 1 {
             for x in 1..w - 1 {
                 state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
-                img.set(x, y, (state >> 16) % 3 == 0);
+                img.set(x, y, (state >> 16).is_multiple_of(3));
             }
         }
         let wpr = img.words_per_row();

@@ -329,7 +329,7 @@ mod tests {
                     .wrapping_mul(6364136223846793005)
                     .wrapping_add(1442695040888963407);
                 // Blobs, not salt: a pixel is set when a coarse cell is "on" or at random.
-                let coarse = ((x / 7) * 31 + (y / 5) * 17 + seed as u32) % 3 == 0;
+                let coarse = ((x / 7) * 31 + (y / 5) * 17 + seed as u32).is_multiple_of(3);
                 if coarse || (state >> 60) == 0 {
                     img.set(x, y, true);
                 }

@@ -147,7 +147,25 @@ pub fn otsu_level(gray: &GrayImage) -> u8 {
     for &p in gray.as_raw() {
         hist[p as usize] += 1;
     }
-    let total = gray.as_raw().len() as f64;
+    otsu_level_of_histogram(&hist)
+}
+
+/// Otsu's level of a histogram of grey values, in the convention of [`otsu_level`]: the
+/// classes are `<= t` and `> t`, so a `>=` threshold takes `t + 1`. 0 when no level splits
+/// the histogram in two non-empty classes. The one Otsu of the crate: the `paper` recipe's
+/// binarisation and the `graph` recipe's ridge level both use it.
+///
+/// ```
+/// use honeycombd::recipe::vision::threshold::otsu_level_of_histogram;
+/// let mut hist = [0u64; 256];
+/// hist[10] = 50;
+/// hist[12] = 40;
+/// hist[200] = 30;
+/// let t = otsu_level_of_histogram(&hist);
+/// assert!((12..200).contains(&t));
+/// ```
+pub fn otsu_level_of_histogram(hist: &[u64; 256]) -> u8 {
+    let total = hist.iter().sum::<u64>() as f64;
     if total == 0.0 {
         return 0;
     }

@@ -10,8 +10,9 @@
 //! `VIDIOC_QUERYCTRL` because the crate's `query_controls` panics on control types it does not
 //! know (vivid has several).
 
+use crate::backoff::Backoff;
 use crate::source::frame::{PixelFormat, RawFrame};
-use crate::source::{Next, Source, SourceCounters};
+use crate::source::{Next, Source, SourceCounters, SourceState};
 mod controls;
 mod device;
 mod stream;
@@ -148,8 +149,32 @@ struct Absent(String);
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum State {
     Streaming,
-    /// Lost (unplugged, stalled, fatal stream error): waiting to re-open.
+    /// Open, or re-opening fine, but no frame has come since frames stopped: the device is
+    /// there and the driver answers, so it is the camera (or its cable) that is stuck.
+    Stalled,
+    /// Lost (unplugged, fatal stream error, a re-open that fails): waiting to re-open.
     Lost,
+}
+
+impl State {
+    /// The state once a stream has (re-)started: a camera that stalled is only streaming
+    /// again when a frame comes, not when the device opens.
+    fn opened(self) -> State {
+        match self {
+            State::Stalled => State::Stalled,
+            State::Streaming | State::Lost => State::Streaming,
+        }
+    }
+
+    /// As STATUS reports it: a loss is `lost` until a re-open attempt has failed.
+    fn reported(self, failed_attempts: u32) -> SourceState {
+        match self {
+            State::Streaming => SourceState::Streaming,
+            State::Stalled => SourceState::Stalled,
+            State::Lost if failed_attempts == 0 => SourceState::Lost,
+            State::Lost => SourceState::Reopening,
+        }
+    }
 }
 
 /// A live V4L2 camera as a frame [`Source`].
@@ -167,7 +192,7 @@ pub struct Camera {
     counters: SourceCounters,
     /// Seq of the next buffer dequeued: every captured frame gets one, so gaps show skips.
     next_seq: u64,
-    backoff: Duration,
+    backoff: Backoff,
     retry_at: Instant,
     failed_attempts: u32,
     /// Why the last open attempt failed, so a repeat of the same failure is not logged again.
@@ -208,7 +233,7 @@ impl Camera {
             state: State::Lost,
             counters: SourceCounters::default(),
             next_seq: 0,
-            backoff: Duration::from_millis(config.reopen_min_ms),
+            backoff: Backoff::new(config.reopen_min_ms, config.reopen_max_ms),
             retry_at: Instant::now(),
             failed_attempts: 0,
             last_failure: String::new(),
@@ -219,7 +244,7 @@ impl Camera {
             Err(e) => match e.downcast::<Absent>() {
                 Ok(Absent(reason)) if wait_for_device => {
                     camera.stream = None;
-                    camera.retry_at = Instant::now() + camera.backoff;
+                    camera.retry_at = Instant::now() + camera.backoff.next_delay();
                     log::warn!(
                         "camera {}: not there yet ({reason}); waiting for it with back-off up to {} ms",
                         config.device.display(),
@@ -238,7 +263,7 @@ impl Camera {
                 Err(e) if e.chain().any(|c| c.is::<crate::InputError>()) => return Err(e),
                 // The device exists but fails to start (busy, STREAMON error): retry as for
                 // a loss.
-                Err(e) => camera.lose(&format!("{e:#}")),
+                Err(e) => camera.lose(&format!("{e:#}"), State::Lost),
             },
         }
         Ok(camera)
@@ -261,17 +286,18 @@ impl Camera {
             stream.buffers.len()
         );
         self.stream = Some(stream);
-        self.state = State::Streaming;
+        self.state = self.state.opened();
         self.failed_attempts = 0;
         self.last_failure.clear();
     }
 
-    /// Closes the device after a failure and schedules the first re-open attempt.
-    fn lose(&mut self, reason: &str) {
+    /// Closes the device after a failure (`state` says which kind) and schedules the first
+    /// re-open attempt.
+    fn lose(&mut self, reason: &str, state: State) {
         self.stream = None;
-        self.state = State::Lost;
-        self.backoff = Duration::from_millis(self.config.reopen_min_ms);
-        self.retry_at = Instant::now() + self.backoff;
+        self.state = state;
+        self.backoff.reset();
+        self.retry_at = Instant::now() + self.backoff.next_delay();
         self.failed_attempts = 0;
         self.last_failure.clear();
         log::warn!(
@@ -297,9 +323,10 @@ impl Camera {
             }
             Err(e) => {
                 self.failed_attempts += 1;
-                self.backoff =
-                    (self.backoff * 2).min(Duration::from_millis(self.config.reopen_max_ms));
-                self.retry_at = Instant::now() + self.backoff;
+                // The device does not even open: it is gone, not merely stuck.
+                self.state = State::Lost;
+                let delay = self.backoff.next_delay();
+                self.retry_at = Instant::now() + delay;
                 let reason = match e.downcast_ref::<Absent>() {
                     Some(Absent(reason)) => format!("cannot open: {reason}"),
                     None => format!("{e:#}"),
@@ -315,7 +342,7 @@ impl Camera {
                     log::debug!(
                         "camera {}: re-open failed again, next try in {} ms",
                         self.config.device.display(),
-                        self.backoff.as_millis()
+                        delay.as_millis()
                     );
                 }
             }
@@ -343,12 +370,15 @@ impl Source for Camera {
                     .max(Duration::from_secs_f64(3.0 / stream.fps.max(0.01)));
                 let quiet = stream.last_buffer_at.elapsed();
                 if quiet >= stall {
-                    self.lose(&format!("no frame for {} ms", quiet.as_millis()));
+                    self.lose(
+                        &format!("no frame for {} ms", quiet.as_millis()),
+                        State::Stalled,
+                    );
                 }
                 return Ok(Next::Idle);
             }
             Err(e) => {
-                self.lose(&e.to_string());
+                self.lose(&e.to_string(), State::Lost);
                 return Ok(Next::Idle);
             }
         }
@@ -359,7 +389,7 @@ impl Source for Camera {
                 Ok(Some(buf)) => buf,
                 Ok(None) => break,
                 Err(e) => {
-                    self.lose(&format!("VIDIOC_DQBUF: {e}"));
+                    self.lose(&format!("VIDIOC_DQBUF: {e}"), State::Lost);
                     return Ok(Next::Idle);
                 }
             };
@@ -398,7 +428,10 @@ impl Source for Camera {
             self.pending_bad.push_back((seq, reason));
         }
         Ok(match frame {
-            Some(frame) => Next::Frame(frame),
+            Some(frame) => {
+                self.state = State::Streaming;
+                Next::Frame(frame)
+            }
             None => match self.pending_bad.pop_front() {
                 Some((seq, reason)) => Next::Bad { seq, reason },
                 None => Next::Idle,
@@ -406,12 +439,8 @@ impl Source for Camera {
         })
     }
 
-    fn state(&self) -> &'static str {
-        match self.state {
-            State::Streaming => "streaming",
-            State::Lost if self.failed_attempts == 0 => "lost",
-            State::Lost => "reopening",
-        }
+    fn state(&self) -> SourceState {
+        self.state.reported(self.failed_attempts)
     }
 
     fn counters(&self) -> SourceCounters {
@@ -490,6 +519,20 @@ mod tests {
                 V4L2_CID_FOCUS_ABSOLUTE
             ]
         );
+    }
+
+    #[test]
+    fn a_stall_is_reported_until_a_frame_comes_and_a_failing_reopen_as_a_loss() {
+        // Frames stop: stalled, also once the device has been re-opened without a frame.
+        let stalled = State::Stalled;
+        assert_eq!(stalled.reported(0), SourceState::Stalled);
+        assert_eq!(stalled.opened().reported(0), SourceState::Stalled);
+        // An unplug or a stream error is a loss, reopening once an attempt has failed; a
+        // device that opens again streams.
+        assert_eq!(State::Lost.reported(0), SourceState::Lost);
+        assert_eq!(State::Lost.reported(2), SourceState::Reopening);
+        assert_eq!(State::Lost.opened(), State::Streaming);
+        assert_eq!(State::Streaming.reported(5), SourceState::Streaming);
     }
 
     #[test]

@@ -146,7 +146,7 @@ impl Params {
             "3d_above" => Lighting::Above,
             "3d_table" | "3d_deep" => Lighting::LightTable,
             // The tilted and blurred configurations come in both lights, by seed.
-            _ if seed % 2 == 0 => Lighting::Above,
+            _ if seed.is_multiple_of(2) => Lighting::Above,
             _ => Lighting::LightTable,
         };
         let axis = if r.chance(0.5) { 0.0 } else { 90.0 };
