@@ -29,7 +29,8 @@
 //! 5. [`LinkSink`](sink::LinkSink) passes each new version of the block map ([`map`]) to the
 //!    serial link's own thread ([`link::SerialSink`]), which delivers it whole once and then
 //!    as changes over protocol version 2 ([`link::protocol`], [`link::mapwire`]);
-//!    [`JsonSink`](sink::JsonSink) and [`OverlaySink`](sink::OverlaySink) write files.
+//!    [`JsonSink`](sink::JsonSink) and [`OverlaySink`](sink::OverlaySink) write files; [`ViewSink`](view::ViewSink) posts each
+//!    result for the operator's [`view`] (live page, MJPEG, metrics), served from its threads.
 //!
 //! [`daemon`] assembles this from the config ([`daemon::config`]) for `run`, `replay` and
 //! `demo`, with systemd notification and logging; [`tools`] holds what works around
@@ -51,5 +52,6 @@ pub mod sink;
 pub mod source;
 pub mod tools;
 pub mod validate;
+pub mod view;
 
 pub use error::{input_error, InputError};

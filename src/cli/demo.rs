@@ -1,6 +1,7 @@
 //! `honeycombd demo`: the whole product on a machine with no camera and no controller — a
-//! bundled recording → the pipeline → the serial link over a kernel pseudo-terminal pair →
-//! the reference controller on a thread of this process, which prints what it receives.
+//! bundled recording, looped at its recorded rate → the pipeline → the serial link over a
+//! kernel pseudo-terminal pair → the reference controller on a thread of this process, which
+//! prints what it receives; and the operator's view on localhost, until Ctrl-C.
 
 use crate::daemon::config::Config;
 use crate::daemon::notify::Notifier;
@@ -10,6 +11,7 @@ use crate::link::{pty_pair, SerialSink};
 use crate::sink::OverlaySink;
 use crate::sink::{LinkSink, Sink};
 use crate::source::recording::{Replay, ReplayOptions};
+use crate::view::ViewSink;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -17,17 +19,38 @@ use std::sync::Arc;
 /// The recording the demo plays when none is given.
 const DEFAULT_RECORDING: &str = "recordings/paper-mjpeg";
 
+/// Where the demo serves the view unless the config says otherwise; when the port is taken
+/// any free port is used instead, and printed.
+const DEFAULT_VIEW: &str = "127.0.0.1:8080";
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Recording to play (default: the bundled `recordings/paper-mjpeg`).
     #[arg(long)]
     pub source: Option<PathBuf>,
-    /// Overlay image of the last frame, with walls and nodes drawn.
+    /// Overlay image with walls and nodes drawn, rewritten every 30 frames.
     #[arg(long, default_value = "demo-overlay.png")]
     pub overlay: PathBuf,
     /// Config file for recipe, pipeline and calibration (the serial port is the demo's own).
     #[arg(long)]
     pub config: Option<PathBuf>,
+}
+
+/// The view on the configured address, or on any free port of the same address when that
+/// port is taken (another demo may be running).
+fn start_view(config: &Config, link: crate::link::LinkMonitor) -> anyhow::Result<ViewSink> {
+    match ViewSink::start(&config.http, Some(link.clone())) {
+        Ok(view) => Ok(view),
+        Err(e) if e.to_string().contains("in use") => {
+            let mut any = config
+                .http
+                .address()
+                .map_err(|i| crate::input_error(i.to_string()))?;
+            any.set_port(0);
+            ViewSink::start_on(&config.http, any, Some(link))
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// The bundled recording, found from the working directory or, for an installed binary run
@@ -47,8 +70,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         None => Config::default(),
     };
     crate::daemon::logging::init(&config.logging);
+    // Figures reach the view at the statistics interval: every second, so the page is live.
+    config.pipeline.stats_interval_s = config.pipeline.stats_interval_s.min(1.0);
+    if config.http.listen.is_empty() {
+        config.http.listen = DEFAULT_VIEW.into();
+    }
     let source_path = args.source.unwrap_or_else(default_recording);
-    let source = Replay::open(&source_path, ReplayOptions::default())?;
+    let source = Replay::open(
+        &source_path,
+        ReplayOptions {
+            realtime: true,
+            looping: true,
+            ..ReplayOptions::default()
+        },
+    )?;
     let frames = source.len();
 
     let mut pty = pty_pair()?;
@@ -78,9 +113,17 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
 
     let mapping = config.mapping()?;
+    let link = SerialSink::start(&config.serial, &mapping)?;
+    let view = start_view(&config, link.monitor())?;
+    println!(
+        "view: http://{}/ (the recording loops until Ctrl-C)",
+        view.addr()
+    );
     let sinks: Vec<Box<dyn Sink>> = vec![
-        Box::new(LinkSink::new(SerialSink::start(&config.serial, &mapping)?)),
-        Box::new(OverlaySink::new(&args.overlay, 1)),
+        Box::new(LinkSink::new(link)),
+        Box::new(view),
+        // Once a second at the recording's 30 frames/s: a PNG per frame would cost a core.
+        Box::new(OverlaySink::new(&args.overlay, 30)),
     ];
     let stop = crate::daemon::stop_on_signal(Notifier::default())?;
     let stats = serve(
@@ -110,6 +153,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         "controller: {} frames, {} map versions ({} whole), {} damaged, {} repeats, {} ACKs sent",
         sim.frames, sim.versions, sim.whole_maps, sim.damaged, sim.repeats, sim.acks_sent
     );
-    println!("overlay of the last frame: {}", args.overlay.display());
+    println!("overlay: {}", args.overlay.display());
     Ok(())
 }

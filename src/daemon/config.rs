@@ -1,5 +1,5 @@
 //! The daemon's one TOML configuration file: its sections (camera, recipe, pipeline, output,
-//! serial, calibration, map, logging), loading with the failing key's path, and range checks.
+//! serial, calibration, map, logging, http), loading with the failing key's path, and range checks.
 //!
 //! Each section's type lives in the module that uses it; this module only assembles them, so
 //! adding a key means touching one module and `config/honeycombd.toml`, nothing else.
@@ -23,6 +23,7 @@ pub struct Config {
     pub calibration: crate::calib::CalibrationConfig,
     pub map: crate::map::MapConfig,
     pub logging: crate::daemon::logging::LoggingConfig,
+    pub http: crate::view::HttpConfig,
 }
 
 impl Config {
@@ -92,6 +93,7 @@ impl Config {
         within("calibration", self.calibration.validate())?;
         within("map", self.map.validate())?;
         within("logging", self.logging.validate())?;
+        within("http", self.http.validate())?;
         Ok(())
     }
 }

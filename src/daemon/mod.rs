@@ -17,6 +17,7 @@ use crate::link::SerialSink;
 use crate::recipe::detection::{Detect, Detection, Trace};
 use crate::sink::{JsonSink, LinkSink, OverlaySink, Sink};
 use crate::source::Source;
+use crate::view::ViewSink;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -70,11 +71,14 @@ pub fn sinks_from_config(
     mapping: &SharedMapping,
 ) -> anyhow::Result<Vec<Box<dyn Sink>>> {
     let mut sinks: Vec<Box<dyn Sink>> = Vec::new();
+    let mut link = None;
     if config.serial.enabled() {
-        sinks.push(Box::new(LinkSink::new(SerialSink::start(
-            &config.serial,
-            mapping,
-        )?)));
+        let serial = SerialSink::start(&config.serial, mapping)?;
+        link = Some(serial.monitor());
+        sinks.push(Box::new(LinkSink::new(serial)));
+    }
+    if config.http.enabled() {
+        sinks.push(Box::new(ViewSink::start(&config.http, link)?));
     }
     if !config.output.json.is_empty() {
         sinks.push(Box::new(JsonSink::open(&config.output.json)?));

@@ -377,6 +377,12 @@ impl SerialSink {
         self.shared.lock().stats
     }
 
+    /// A read-only handle on the link's counters and state for other threads (the operator's
+    /// view), valid for as long as the handle lives, also after the link has stopped.
+    pub fn monitor(&self) -> LinkMonitor {
+        LinkMonitor(Arc::clone(&self.shared))
+    }
+
     /// Stops the link. While the port is open and the controller answers it first waits a
     /// bounded time for the queued versions to be acknowledged (in streaming mode).
     pub fn shutdown(mut self) -> LinkStats {
@@ -392,6 +398,16 @@ impl SerialSink {
                 log::error!("serial link thread panicked");
             }
         }
+    }
+}
+
+/// See [`SerialSink::monitor`].
+#[derive(Clone)]
+pub struct LinkMonitor(Arc<Shared>);
+
+impl LinkMonitor {
+    pub fn stats(&self) -> LinkStats {
+        self.0.lock().stats
     }
 }
 

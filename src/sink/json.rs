@@ -5,17 +5,18 @@ use crate::sink::{FrameResult, Sink};
 use serde::Serialize;
 use std::io::Write;
 
-/// One JSON line: the `detect` schema plus the frame's sequence number and capture time.
+/// One JSON line: the `detect` schema plus the frame's sequence number and capture time
+/// (also the view's `/result.json`).
 #[derive(Serialize)]
-struct JsonLine<'a> {
-    seq: u64,
-    timestamp_us: u64,
-    confidence: f64,
-    map_status: crate::map::MapStatus,
-    map_id: u32,
-    map_version: u32,
+pub struct JsonLine<'a> {
+    pub seq: u64,
+    pub timestamp_us: u64,
+    pub confidence: f64,
+    pub map_status: crate::map::MapStatus,
+    pub map_id: u32,
+    pub map_version: u32,
     #[serde(flatten)]
-    detection: &'a Detection,
+    pub detection: &'a Detection,
 }
 
 /// Writes one JSON object per result with one write, so a reader (or a crash) never sees
