@@ -30,20 +30,15 @@ try {
     return img.complete && img.naturalWidth > 0 && results.textContent !== "" && results.textContent !== "–";
   });
 
-  // The picture: the MJPEG frame now shown, drawn into a canvas and summed, a few times.
+  // The picture as the screen shows it: the stream's element, captured a few times.
   const sums = [];
+  const stream = page.locator("#stream");
+  const size = await stream.evaluate((img) => ({ w: img.naturalWidth, height: img.naturalHeight }));
   for (let i = 0; i < 6; i++) {
-    sums.push(await page.evaluate(() => {
-      const img = document.getElementById("stream");
-      const c = document.createElement("canvas");
-      c.width = img.naturalWidth; c.height = img.naturalHeight;
-      const g = c.getContext("2d");
-      g.drawImage(img, 0, 0);
-      const d = g.getImageData(0, 0, c.width, c.height).data;
-      let h = 0;
-      for (let k = 0; k < d.length; k += 7) h = (h * 31 + d[k]) >>> 0;
-      return { h, w: c.width, height: c.height };
-    }));
+    const png = await stream.screenshot();
+    let h = 0;
+    for (const b of png) h = (h * 31 + b) >>> 0;
+    sums.push({ h, ...size });
     await page.waitForTimeout(400);
   }
   const distinct = new Set(sums.map((s) => s.h)).size;
