@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn view(config: HttpConfig) -> ViewSink {
-    ViewSink::start_on(&config, "127.0.0.1:0".parse().unwrap(), None).unwrap()
+    ViewSink::start_on(&config, "127.0.0.1:0".parse().unwrap(), None, None).unwrap()
 }
 
 fn fast() -> HttpConfig {
@@ -510,4 +510,32 @@ fn the_daemon_serves_the_view_while_it_replays() {
     assert_eq!(health.status, 200, "{}", health.text());
     let img = image::load_from_memory(&snapshot.body).unwrap();
     assert_eq!((img.width(), img.height()), (1280, 960));
+}
+
+#[test]
+fn the_calibration_in_use_is_shown_and_one_for_another_resolution_is_a_fault() {
+    use honeycombd::calib::model::{Camera, Pose};
+    use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let calibration = CalibrationConfig {
+        camera: Some(Camera::pinhole(1280, 960, 1000.0, 1000.0, 640.0, 480.0)),
+        table: Some(Pose::from_rotation(&identity, [0.0, 0.0, 500.0])),
+        block_height_mm: 20.0,
+        ..CalibrationConfig::default()
+    };
+    let mapping = SharedMapping::new(Mapping::new(&calibration).unwrap());
+    let mut sink =
+        ViewSink::start_on(&fast(), "127.0.0.1:0".parse().unwrap(), None, Some(mapping)).unwrap();
+    let addr = sink.addr();
+    sink.accept(&result(0, 64, 48)).unwrap();
+    let m = get(addr, "/metrics").text();
+    assert!(
+        m.contains("honeycombd_calibration_info{form=\"camera model 1280x960\"} 1"),
+        "{m}"
+    );
+    assert_eq!(metric(&m, "honeycombd_block_height_mm"), 20.0);
+    assert!(
+        m.contains("reason=\"calibration for another resolution: the calibration was made for 1280x960 images, the camera delivers 64x48\""),
+        "{m}"
+    );
 }

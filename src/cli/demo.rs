@@ -38,8 +38,12 @@ pub struct Args {
 
 /// The view on the configured address, or on any free port of the same address when that
 /// port is taken (another demo may be running).
-fn start_view(config: &Config, link: crate::link::LinkMonitor) -> anyhow::Result<ViewSink> {
-    match ViewSink::start(&config.http, Some(link.clone())) {
+fn start_view(
+    config: &Config,
+    link: crate::link::LinkMonitor,
+    mapping: &crate::calib::SharedMapping,
+) -> anyhow::Result<ViewSink> {
+    match ViewSink::start(&config.http, Some(link.clone()), Some(mapping.clone())) {
         Ok(view) => Ok(view),
         Err(e) if e.to_string().contains("in use") => {
             let mut any = config
@@ -47,7 +51,7 @@ fn start_view(config: &Config, link: crate::link::LinkMonitor) -> anyhow::Result
                 .address()
                 .map_err(|i| crate::input_error(i.to_string()))?;
             any.set_port(0);
-            ViewSink::start_on(&config.http, any, Some(link))
+            ViewSink::start_on(&config.http, any, Some(link), Some(mapping.clone()))
         }
         Err(e) => Err(e),
     }
@@ -114,7 +118,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 
     let mapping = config.mapping()?;
     let link = SerialSink::start(&config.serial, &mapping)?;
-    let view = start_view(&config, link.monitor())?;
+    let view = start_view(&config, link.monitor(), &mapping)?;
     println!(
         "view: http://{}/ (the recording loops until Ctrl-C)",
         view.addr()

@@ -78,7 +78,11 @@ pub fn sinks_from_config(
         sinks.push(Box::new(LinkSink::new(serial)));
     }
     if config.http.enabled() {
-        sinks.push(Box::new(ViewSink::start(&config.http, link)?));
+        sinks.push(Box::new(ViewSink::start(
+            &config.http,
+            link,
+            Some(mapping.clone()),
+        )?));
     }
     if !config.output.json.is_empty() {
         sinks.push(Box::new(JsonSink::open(&config.output.json)?));

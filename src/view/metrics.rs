@@ -103,6 +103,14 @@ pub fn faults(board: &Board) -> Vec<Fault> {
             }),
         }
     }
+    if let (Some(m), Some(l)) = (board.mapping(), &latest) {
+        if let Err(e) = m.check_image_size(l.detection.width, l.detection.height) {
+            faults.push(Fault {
+                reason: format!("calibration for another resolution: {e}"),
+                health: false,
+            });
+        }
+    }
     if let Some(l) = &latest {
         if l.detection.nodes.len() < MIN_NODES {
             faults.push(Fault {
@@ -307,6 +315,28 @@ pub fn render(board: &Board) -> String {
     }
     if let Some(link) = board.link() {
         render_link(&mut out, &link);
+    }
+    if let Some(m) = board.mapping() {
+        let form = match m.camera() {
+            Some(c) => format!("camera model {}x{}", c.width, c.height),
+            None => "flat (scale or homography)".into(),
+        };
+        out.family(
+            "honeycombd_calibration_info",
+            "gauge",
+            "1 for the calibration in use; form says which.",
+        );
+        out.sample(
+            "honeycombd_calibration_info",
+            &format!("form=\"{}\"", label(&form)),
+            1.0,
+        );
+        out.one(
+            "honeycombd_block_height_mm",
+            "gauge",
+            "Height of the block's top face the calibration maps onto, mm.",
+            m.block_height_mm(),
+        );
     }
     board.view.render(&mut out);
     out.family(

@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod picture;
 pub mod server;
 
+use crate::calib::SharedMapping;
 use crate::daemon::stats::Stats;
 use crate::link::LinkMonitor;
 use crate::recipe::detection::Detection;
@@ -145,6 +146,7 @@ pub struct Board {
     frame: ArcSwapOption<Frame>,
     stats: ArcSwapOption<Stats>,
     link: Option<LinkMonitor>,
+    mapping: Option<SharedMapping>,
     latency: metrics::Histogram,
     results: AtomicU64,
     /// Results per second over the last whole second, as f64 bits.
@@ -154,8 +156,9 @@ pub struct Board {
 }
 
 impl Board {
-    pub fn new(link: Option<LinkMonitor>) -> Board {
+    pub fn new(link: Option<LinkMonitor>, mapping: Option<SharedMapping>) -> Board {
         Board {
+            mapping,
             latest: ArcSwapOption::empty(),
             frame: ArcSwapOption::empty(),
             stats: ArcSwapOption::empty(),
@@ -183,6 +186,11 @@ impl Board {
     pub fn link(&self) -> Option<crate::link::LinkStats> {
         self.link.as_ref().map(|l| l.stats())
     }
+
+    /// The calibration in use, when the daemon maps pixels to millimetres.
+    pub fn mapping(&self) -> Option<Arc<crate::calib::Mapping>> {
+        self.mapping.as_ref().map(|m| m.current())
+    }
 }
 
 /// The sink that posts every result on the board (and the frame at most `stream_fps` times a
@@ -198,12 +206,16 @@ pub struct ViewSink {
 
 impl ViewSink {
     /// Binds the configured address and starts serving. `link` is the serial link's counters
-    /// when the daemon has a link.
-    pub fn start(config: &HttpConfig, link: Option<LinkMonitor>) -> anyhow::Result<ViewSink> {
+    /// when the daemon has a link, `mapping` the calibration the daemon uses.
+    pub fn start(
+        config: &HttpConfig,
+        link: Option<LinkMonitor>,
+        mapping: Option<SharedMapping>,
+    ) -> anyhow::Result<ViewSink> {
         let addr = config
             .address()
             .map_err(|i| crate::input_error(format!("key `http.{}`: {}", i.key, i.reason)))?;
-        Self::start_on(config, addr, link)
+        Self::start_on(config, addr, link, mapping)
     }
 
     /// As [`ViewSink::start`], on `addr` instead of the configured address (the demo falls
@@ -212,11 +224,12 @@ impl ViewSink {
         config: &HttpConfig,
         addr: SocketAddr,
         link: Option<LinkMonitor>,
+        mapping: Option<SharedMapping>,
     ) -> anyhow::Result<ViewSink> {
         config
             .validate()
             .map_err(|i| crate::input_error(format!("key `http.{}`: {}", i.key, i.reason)))?;
-        let board = Arc::new(Board::new(link));
+        let board = Arc::new(Board::new(link, mapping));
         let server = server::Server::start(addr, config, board.clone())?;
         log::info!("view: http://{}/", server.addr());
         Ok(ViewSink {
