@@ -574,3 +574,50 @@ fn garbage_and_malformed_messages_lose_no_map() {
     assert!(stats.rx_errors >= 3, "{stats:?}");
     assert_eq!(stats.requests, 1, "{stats:?}");
 }
+
+/// The pipeline's side: `LinkSink` offers the version a frame published, and nothing for a
+/// frame that published none.
+#[test]
+fn link_sink_offers_each_published_version_once() {
+    use honeycombd::map::MapStatus;
+    use honeycombd::recipe::detection::Detection;
+    use honeycombd::sink::{FrameResult, LinkSink, Sink};
+    let pty = pty_pair().unwrap();
+    let sim = SimThread::start(Box::new(pty.controller), SimOptions::default());
+    let link = SerialSink::start(&config(pty.path.to_str().unwrap()), &mapping()).unwrap();
+    let mut sink = LinkSink::new(link);
+    let all = versions(3, 200, 4, 9);
+    let mut seq = 0;
+    for s in &all {
+        let snapshot = Arc::new(s.clone());
+        let published = MapUpdate {
+            snapshot: Arc::clone(&snapshot),
+            delta: None,
+        };
+        for update in [Some(published), None, None] {
+            seq += 1;
+            sink.accept(&FrameResult {
+                seq,
+                timestamp_us: seq * 33_333,
+                detection: Detection::default(),
+                gray: image::GrayImage::new(1, 1),
+                latency_ms: 1.0,
+                confidence: 1.0,
+                map_status: MapStatus::Fused,
+                map_update: update,
+                map: Arc::clone(&snapshot),
+            })
+            .unwrap();
+        }
+        assert!(
+            sim.wait_for(s, Duration::from_secs(5)),
+            "v{} not delivered",
+            s.version
+        );
+    }
+    sink.finish().unwrap();
+    let got: Vec<u32> = sim.maps().iter().map(|(m, _)| m.version).collect();
+    assert_eq!(got, vec![1, 2, 3, 4]);
+    sim.stop();
+    drop(pty.hold);
+}

@@ -19,7 +19,10 @@ impl LinkSink {
 }
 
 impl Sink for LinkSink {
-    fn accept(&mut self, _result: &FrameResult) -> anyhow::Result<()> {
+    fn accept(&mut self, result: &FrameResult) -> anyhow::Result<()> {
+        if let (Some(link), Some(update)) = (&self.0, &result.map_update) {
+            link.offer_map(update);
+        }
         Ok(())
     }
 
@@ -29,7 +32,7 @@ impl Sink for LinkSink {
                 fps_in: stats.fps_in,
                 fps_out: stats.fps_out,
                 drops: stats.dropped,
-                low_confidence: 0,
+                low_confidence: stats.low_confidence,
                 camera: camera_state(stats.source_state),
             });
         }
