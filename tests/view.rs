@@ -287,9 +287,11 @@ fn the_stream_sends_each_new_picture_and_a_stalled_client_holds_nothing_up() {
     let mut seen = vec![first];
     let mut seq = 1;
     while seen.len() < 3 && started.elapsed() < Duration::from_secs(5) {
+        // Frames come no faster than the stream's rate (30/s here), as a camera's would: one
+        // sooner than that after the last picture is not copied for the view.
+        std::thread::sleep(Duration::from_millis(40));
         sink.accept(&result(seq, 640, 480)).unwrap();
         seq += 1;
-        std::thread::sleep(Duration::from_millis(40));
         seen.push(next_part(&mut reader));
     }
     assert!(seen.len() >= 3);

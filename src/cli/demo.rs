@@ -1,7 +1,8 @@
 //! `honeycombd demo`: the whole product on a machine with no camera and no controller — a
 //! bundled recording, looped at its recorded rate → the pipeline → the serial link over a
 //! kernel pseudo-terminal pair → the reference controller on a thread of this process, which
-//! prints what it receives; and the operator's view on localhost, until Ctrl-C.
+//! prints what it receives; and the operator's view on localhost, for a minute (or until
+//! Ctrl-C): the README's first command must end by itself, with its figures printed.
 
 use crate::daemon::config::Config;
 use crate::daemon::notify::Notifier;
@@ -34,6 +35,10 @@ pub struct Args {
     /// Config file for recipe, pipeline and calibration (the serial port is the demo's own).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Seconds the recording loops before the demo stops and prints its figures; 0 runs
+    /// until Ctrl-C.
+    #[arg(long, default_value_t = 60)]
+    pub seconds: u64,
 }
 
 /// The view on the configured address, or on any free port of the same address when that
@@ -120,8 +125,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let link = SerialSink::start(&config.serial, &mapping)?;
     let view = start_view(&config, link.monitor(), &mapping)?;
     println!(
-        "view: http://{}/ (the recording loops until Ctrl-C)",
-        view.addr()
+        "view: http://{}/ (the recording loops {})",
+        view.addr(),
+        match args.seconds {
+            0 => "until Ctrl-C".to_string(),
+            s => format!("for {s} s, or until Ctrl-C"),
+        }
     );
     let sinks: Vec<Box<dyn Sink>> = vec![
         Box::new(LinkSink::new(link)),
@@ -130,6 +139,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Box::new(OverlaySink::new(&args.overlay, 30)),
     ];
     let stop = crate::daemon::stop_on_signal(Notifier::default())?;
+    if args.seconds > 0 {
+        let stop = stop.clone();
+        let seconds = args.seconds;
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_secs(seconds));
+            stop.store(true, Ordering::SeqCst);
+        });
+    }
     let stats = serve(
         &config,
         &mapping,

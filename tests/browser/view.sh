@@ -15,7 +15,7 @@ cargo build --quiet
 bin=target/debug/honeycombd
 
 log=$(mktemp)
-"$bin" demo --overlay "$(mktemp -d)/overlay.png" >"$log" 2>&1 &
+"$bin" demo --seconds 0 --overlay "$(mktemp -d)/overlay.png" >"$log" 2>&1 &
 demo=$!
 trap 'kill $demo 2>/dev/null || true; rm -f "$log"' EXIT
 url=
