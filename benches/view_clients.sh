@@ -73,7 +73,7 @@ run() {
     kill "${helpers[@]}" 2>/dev/null || true
     wait "${helpers[@]}" 2>/dev/null || true
     # The first interval is warm-up; the rest are the run.
-    sed -n 's/^.*pipeline: fps in [0-9.]* out \([0-9.]*\),.* p99 \([0-9.]*\) ms$/\1 \2/p' "$log" |
+    sed -n 's/^.*pipeline: fps in [0-9.]* out \([0-9.]*\),.* p99 \([0-9.]*\) ms.*$/\1 \2/p' "$log" |
         sed 1d | awk -v enc="$encoded" -v cl="$at_start" -v pacing="$pacing" '
             { n++; sum += $1; if (n == 1 || $1 < low) low = $1; if ($2 > worst) worst = $2 }
             END { rate = (pacing == "--realtime") ? low : sum / n
