@@ -2,8 +2,8 @@
 //! huge heads, slow clients, too many clients), the token, a client that never reads, and
 //! the daemon's wiring end to end.
 
-use honeycombd::daemon::stats::Stats;
 use honeycombd::recipe::detection::{Detection, Edge, Node};
+use honeycombd::sink::stats::Stats;
 use honeycombd::sink::{FrameResult, Sink};
 use honeycombd::view::{HttpConfig, ViewSink};
 use image::GrayImage;

@@ -7,8 +7,8 @@
 
 use crate::daemon::config::Config;
 use crate::daemon::pipeline::Pipeline;
-use crate::daemon::stats::Stats;
 use crate::recipe::{Detect, Trace};
+use crate::sink::stats::Stats;
 use crate::source::frame::{PixelFormat, RawFrame};
 use crate::source::{Next, Source, SourceCounters};
 use serde::Serialize;

@@ -6,15 +6,14 @@ pub mod config;
 pub mod logging;
 pub mod notify;
 pub mod pipeline;
-pub mod stats;
 
 use crate::calib::SharedMapping;
 use crate::daemon::config::Config;
 use crate::daemon::notify::Notifier;
 use crate::daemon::pipeline::{Observer, Pipeline, TestHooks};
-use crate::daemon::stats::Stats;
 use crate::link::SerialSink;
 use crate::recipe::detection::{Detect, Detection, Trace};
+use crate::sink::stats::Stats;
 use crate::sink::{JsonSink, LinkSink, OverlaySink, Sink};
 use crate::source::Source;
 use crate::view::ViewSink;

@@ -7,9 +7,9 @@
 //! come. Grey image buffers travel with the results and come back to the workers through a
 //! small pool, so the steady state decodes into buffers that already exist.
 
-use crate::daemon::stats::{Percentiles, Stats};
 use crate::map::{BlockMap, MapStatus};
 use crate::recipe::{Detect, Trace};
+use crate::sink::stats::{Percentiles, Stats};
 use crate::sink::{FrameResult, Sink};
 use crate::source::frame::{Decoder, RawFrame};
 use crate::source::{Next, Source, SourceCounters, SourceState};

@@ -92,3 +92,17 @@ impl Trace {
 pub trait Detect: Send {
     fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection;
 }
+
+/// Segments drawn white on black: the stage image of a recipe's lines, for the trace.
+pub(crate) fn segments_image(width: u32, height: u32, segments: &[Segment]) -> GrayImage {
+    let mut img = GrayImage::new(width, height);
+    for s in segments {
+        imageproc::drawing::draw_line_segment_mut(
+            &mut img,
+            (s.x1 as f32, s.y1 as f32),
+            (s.x2 as f32, s.y2 as f32),
+            image::Luma([255]),
+        );
+    }
+    img
+}

@@ -10,7 +10,7 @@ pub mod vision;
 
 pub use detection::{Detect, Trace};
 
-use crate::recipe::detection::{Detection, Segment};
+use crate::recipe::detection::{segments_image, Detection, Segment};
 use crate::recipe::vision::binary::BitImage;
 use crate::recipe::vision::hough::{Hough, HoughParams};
 use crate::recipe::vision::morphology::{self, Morphology};
@@ -571,7 +571,7 @@ fn run_step(
             trace.time(name, started);
             let (w, h) = b.dimensions();
             trace.image(&name.replace("hough", "segments"), || {
-                draw_segments(w, h, segments)
+                segments_image(w, h, segments)
             });
             return;
         }
@@ -580,20 +580,6 @@ fn run_step(
     }
     trace.time(name, started);
     trace.image(name, || out.to_gray());
-}
-
-/// Segments drawn white on black, for the trace.
-fn draw_segments(width: u32, height: u32, segments: &[Segment]) -> GrayImage {
-    let mut img = GrayImage::new(width, height);
-    for s in segments {
-        imageproc::drawing::draw_line_segment_mut(
-            &mut img,
-            (s.x1 as f32, s.y1 as f32),
-            (s.x2 as f32, s.y2 as f32),
-            image::Luma([255]),
-        );
-    }
-    img
 }
 
 #[cfg(test)]

@@ -6,14 +6,15 @@
 pub mod json;
 pub mod overlay;
 pub mod serial;
+pub mod stats;
 
 pub use json::JsonSink;
 pub use overlay::OverlaySink;
 pub use serial::LinkSink;
 
-use crate::daemon::stats::Stats;
 use crate::map::{MapSnapshot, MapStatus, MapUpdate};
 use crate::recipe::detection::Detection;
+use crate::sink::stats::Stats;
 use crate::validate::{check_range, Invalid};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};

@@ -2,9 +2,9 @@
 //! thread in [`crate::link`]. It offers each published map version and passes the pipeline's
 //! figures on for STATUS.
 
-use crate::daemon::stats::Stats;
 use crate::link::protocol::CameraState;
 use crate::link::{SerialSink, StatusInput};
+use crate::sink::stats::Stats;
 use crate::sink::{FrameResult, Sink};
 use crate::source::SourceState;
 

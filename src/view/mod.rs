@@ -14,9 +14,9 @@ pub mod picture;
 pub mod server;
 
 use crate::calib::SharedMapping;
-use crate::daemon::stats::Stats;
 use crate::link::LinkMonitor;
 use crate::recipe::detection::Detection;
+use crate::sink::stats::Stats;
 use crate::sink::{FrameResult, Sink};
 use crate::validate::{check_range, Invalid};
 use arc_swap::ArcSwapOption;

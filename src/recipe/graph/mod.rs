@@ -22,7 +22,7 @@ pub mod ridge;
 pub mod skel;
 pub mod thin;
 
-use crate::recipe::detection::{Detect, Detection, Edge, Node, Segment, Trace};
+use crate::recipe::detection::{segments_image, Detect, Detection, Edge, Node, Segment, Trace};
 use crate::recipe::vision::binary::BitImage;
 use crate::recipe::vision::thinning::{self, Thinning};
 use crate::validate::{check_range, Invalid};
@@ -226,7 +226,9 @@ impl GraphDetector {
         self.build_graph(thickness, trace);
         self.fit(gray, bright, thickness, trace);
         self.collect(&mut det);
-        trace.image("walls", || draw_segments(&det));
+        trace.image("walls", || {
+            segments_image(det.width, det.height, &det.segments)
+        });
         det
     }
 
@@ -386,20 +388,6 @@ impl GraphDetector {
             }
         }
     }
-}
-
-/// The walls of a detection drawn as white lines (the `walls` stage image).
-fn draw_segments(det: &Detection) -> GrayImage {
-    let mut img = GrayImage::new(det.width, det.height);
-    for s in &det.segments {
-        imageproc::drawing::draw_line_segment_mut(
-            &mut img,
-            (s.x1 as f32, s.y1 as f32),
-            (s.x2 as f32, s.y2 as f32),
-            image::Luma([255]),
-        );
-    }
-    img
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The pipeline's figures ([`Stats`]): counts of the whole run, rates and latency percentiles
-//! of the last interval, and the one-line summary for the log and systemd's STATUS=. A leaf
-//! of the daemon: the pipeline fills them in, sinks and observers read them.
+//! of the last interval, and the one-line summary for the log and systemd's STATUS=. They live
+//! beside the sinks that read them (and the view), so the pipeline that fills them in is the
+//! only module above: nothing the daemon assembles imports the daemon back.
 
 use crate::source::{SourceCounters, SourceState};
 use serde::Serialize;
