@@ -13,10 +13,25 @@ fn version(text: &str) -> [u64; 3] {
     parts
 }
 
+/// The host's target triple, from the compiler cargo uses.
+fn host_triple() -> String {
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let out = Command::new(rustc).arg("-vV").output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .expect("rustc -vV names the host")
+        .to_string()
+}
+
 #[test]
 fn the_stated_rust_version_covers_every_locked_dependency() {
+    // Only the host's dependencies: a fresh machine has downloaded just those (cargo fetches
+    // Windows-only crates such as anstyle-wincon only when asked to), and offline keeps the
+    // test from reaching the network.
     let out = Command::new(env!("CARGO"))
         .args(["metadata", "--format-version", "1", "--locked", "--offline"])
+        .args(["--filter-platform", &host_triple()])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
