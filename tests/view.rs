@@ -523,6 +523,7 @@ fn the_calibration_in_use_is_shown_and_one_for_another_resolution_is_a_fault() {
         camera: Some(Camera::pinhole(1280, 960, 1000.0, 1000.0, 640.0, 480.0)),
         table: Some(Pose::from_rotation(&identity, [0.0, 0.0, 500.0])),
         block_height_mm: 20.0,
+        reprojection_rms_px: Some(0.0523),
         ..CalibrationConfig::default()
     };
     let mapping = SharedMapping::new(Mapping::new(&calibration).unwrap());
@@ -536,8 +537,110 @@ fn the_calibration_in_use_is_shown_and_one_for_another_resolution_is_a_fault() {
         "{m}"
     );
     assert_eq!(metric(&m, "honeycombd_block_height_mm"), 20.0);
+    assert_eq!(metric(&m, "honeycombd_calibration_rms_px"), 0.0523);
     assert!(
         m.contains("reason=\"calibration for another resolution: the calibration was made for 1280x960 images, the camera delivers 64x48\""),
         "{m}"
     );
+}
+
+/// The block map on the picture, as an operator sees it: a still block for 20 frames, then a
+/// gantry over the right third for 20 more. The nodes under it must be drawn in the colour
+/// of "not seen for 10-99 frames", the others in "seen now", with the legend below; the
+/// picture is saved as `view_map_age.png` in the test's target directory to look at.
+#[test]
+fn the_picture_shades_map_nodes_by_age_and_hidden_ones_are_old() {
+    use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+    use honeycombd::map::{BlockMap, MapConfig};
+    use honeycombd::recipe::{RecipeConfig, Trace};
+    use honeycombd::sink::overlay::AGES;
+    use honeycombd::tools::synth::sequence::{Block, Scene};
+    let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
+    let mut map = BlockMap::new(&MapConfig::default(), mapping.clone());
+    let mut detector = honeycombd::recipe::detector(&RecipeConfig::default(), None).unwrap();
+    let mut block = Block::new("clean", 3).unwrap();
+    let mut sink = ViewSink::start_on(
+        &fast(),
+        "127.0.0.1:0".parse().unwrap(),
+        None,
+        Some(mapping.clone()),
+    )
+    .unwrap();
+    let addr = sink.addr();
+    let (mut width, mut height) = (0, 0);
+    let frames = 40u64;
+    for i in 0..frames {
+        let hidden = (i >= 20).then(|| {
+            let w = f64::from(width);
+            [2.0 * w / 3.0, -1.0, w + 1.0, f64::from(height) + 1.0]
+        });
+        let scene = Scene {
+            frame: i,
+            occluder: hidden,
+            ..Scene::default()
+        };
+        let (gray, _) = block.render(&scene).unwrap();
+        (width, height) = gray.dimensions();
+        let mut detection = detector.detect(&gray, &mut Trace::default());
+        mapping.current().fill_mm(&mut detection);
+        let seen = map.observe(&detection);
+        if i == frames - 1 {
+            // The view copies a frame at most stream_fps times a second: the last one is due.
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        sink.accept(&FrameResult {
+            seq: i,
+            timestamp_us: i * 33_333,
+            detection,
+            gray,
+            latency_ms: 10.0,
+            confidence: seen.confidence.value,
+            map_status: seen.status,
+            map_update: seen.update,
+            map: map.snapshot().clone(),
+        })
+        .unwrap();
+    }
+    let jpeg = get(addr, "/snapshot.jpg");
+    assert_eq!(jpeg.status, 200);
+    let rgb = image::load_from_memory(&jpeg.body).unwrap().to_rgb8();
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view_map_age.png");
+    rgb.save(&out).unwrap();
+    eprintln!("picture: {}", out.display());
+
+    let snapshot = map.snapshot();
+    let colour_at = |x: f64, y: f64| {
+        // The nearest legend colour to the node's centre pixel (JPEG moves colours a little).
+        let p = rgb.get_pixel(x.round() as u32, y.round() as u32).0;
+        let d = |c: image::Rgb<u8>| {
+            (0..3)
+                .map(|k| (i32::from(p[k]) - i32::from(c.0[k])).pow(2))
+                .sum::<i32>()
+        };
+        AGES.iter().min_by_key(|a| d(a.1)).unwrap().2
+    };
+    let third = 2.0 * f64::from(width) / 3.0;
+    // Well clear of the occluder's edge and of the legend in the bottom-left corner.
+    let (hidden, open): (Vec<_>, Vec<_>) = snapshot
+        .nodes
+        .iter()
+        .filter(|n| (n.x_px - third).abs() > 15.0 && n.y_px < f64::from(height) * 0.8)
+        .partition(|n| n.x_px > third);
+    assert!(
+        hidden.len() > 20 && open.len() > 40,
+        "{} {}",
+        hidden.len(),
+        open.len()
+    );
+    let share = |nodes: &[&honeycombd::map::MapNode], name: &str, age: fn(u32) -> bool| {
+        let right = nodes
+            .iter()
+            .filter(|n| age(n.age_frames) && colour_at(n.x_px, n.y_px) == name)
+            .count();
+        right as f64 / nodes.len() as f64
+    };
+    let old = share(&hidden, "10-99", |a| (10..100).contains(&a));
+    let fresh = share(&open, "now", |a| a == 0);
+    eprintln!("hidden nodes drawn old: {old:.3}, open nodes drawn fresh: {fresh:.3}");
+    assert!(old >= 0.95 && fresh >= 0.95, "old {old}, fresh {fresh}");
 }

@@ -46,6 +46,9 @@ pub struct CalibrationConfig {
     pub machine: Option<MachineFrame>,
     /// Height of the block's top face above the table, where the nodes are, in mm.
     pub block_height_mm: f64,
+    /// The reprojection RMS the calibration was made with, in pixels (`honeycombd calibrate`
+    /// writes it), so the operator's view can show how good the calibration in use is.
+    pub reprojection_rms_px: Option<f64>,
 }
 
 /// The machine frame, given by where the table board's origin (its first inner corner) is
@@ -70,6 +73,7 @@ impl Default for CalibrationConfig {
             table: None,
             machine: None,
             block_height_mm: 0.0,
+            reprojection_rms_px: None,
         }
     }
 }
@@ -175,6 +179,7 @@ impl Default for Calibration {
 pub struct Mapping {
     form: Form,
     block_height_mm: f64,
+    reprojection_rms_px: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -203,6 +208,14 @@ pub const MAX_BLOCK_HEIGHT_MM: f64 = 1000.0;
 impl Mapping {
     /// The mapping a section describes; the error names the key at fault.
     pub fn new(config: &CalibrationConfig) -> Result<Mapping, Invalid> {
+        if let Some(rms) = config.reprojection_rms_px {
+            if !(rms.is_finite() && rms >= 0.0) {
+                return Err(Invalid::new(
+                    "reprojection_rms_px",
+                    format!("{rms} must be a finite number of pixels, 0 or more"),
+                ));
+            }
+        }
         let default = CalibrationConfig::default();
         let flat_given = config.homography.is_some()
             || config.mm_per_px != default.mm_per_px
@@ -290,6 +303,7 @@ impl Mapping {
         let mapping = Mapping {
             form,
             block_height_mm: 0.0,
+            reprojection_rms_px: config.reprojection_rms_px,
         };
         let mapping = mapping
             .with_block_height_mm(config.block_height_mm)
@@ -344,10 +358,15 @@ impl Mapping {
                 c.centre[2].abs()
             )),
             _ => Ok(Mapping {
-                form: self.form.clone(),
                 block_height_mm: height_mm,
+                ..self.clone()
             }),
         }
+    }
+
+    /// The reprojection RMS the calibration was made with, px, when the config gives it.
+    pub fn reprojection_rms_px(&self) -> Option<f64> {
+        self.reprojection_rms_px
     }
 
     /// The camera model, for the camera form.
@@ -693,5 +712,26 @@ mod tests {
             x_axis: [0.0, 0.0],
         });
         assert_eq!(c.validate().unwrap_err().key, "machine.x_axis");
+    }
+
+    #[test]
+    fn reprojection_rms_is_kept_through_height_changes_and_must_be_finite() {
+        let mut c = overhead(0.0);
+        c.reprojection_rms_px = Some(0.052);
+        let m = Mapping::new(&c).unwrap();
+        assert_eq!(m.reprojection_rms_px(), Some(0.052));
+        let raised = m.with_block_height_mm(20.0).unwrap();
+        assert_eq!(raised.reprojection_rms_px(), Some(0.052));
+        for bad in [f64::NAN, f64::INFINITY, -0.1] {
+            c.reprojection_rms_px = Some(bad);
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.key, "reprojection_rms_px", "{bad}");
+        }
+        assert_eq!(
+            Mapping::new(&CalibrationConfig::default())
+                .unwrap()
+                .reprojection_rms_px(),
+            None
+        );
     }
 }

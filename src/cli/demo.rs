@@ -136,7 +136,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Box::new(LinkSink::new(link)),
         Box::new(view),
         // Once a second at the recording's 30 frames/s: a PNG per frame would cost a core.
-        Box::new(OverlaySink::new(&args.overlay, 30)),
+        Box::new(OverlaySink::new(&args.overlay, 30, Some(mapping.clone()))),
     ];
     let stop = crate::daemon::stop_on_signal(Notifier::default())?;
     if args.seconds > 0 {

@@ -109,7 +109,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             } else {
                 overlay.clone()
             };
-            crate::sink::overlay::draw(&gray, &detection)
+            let scene = crate::sink::overlay::Scene {
+                detection: &detection,
+                map: None,
+                map_status: None,
+                unfused_frames: 0,
+                mapping: Some(&mapping),
+            };
+            crate::sink::overlay::draw_scene(&gray, &scene)
                 .save(&out)
                 .map_err(|e| {
                     crate::input_error(format!("{}: cannot write overlay: {e}", out.display()))

@@ -1,5 +1,7 @@
 //! `honeycombd eval`: scores a recipe, or detections made by another program, against the
-//! ground truth of a directory of frames, with the metrics of [`crate::tools::eval`].
+//! ground truth of a directory of frames, with the metrics of [`crate::tools::eval`]; the
+//! node error in millimetres too where the truth carries millimetres (a recipe's nodes are
+//! mapped through the config's `[calibration]`).
 
 use crate::recipe::detection::Detection;
 use crate::recipe::Trace;
@@ -59,6 +61,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 pub fn run(args: &Args) -> anyhow::Result<Report> {
     let stems = truth_stems(&args.truth_dir)?;
     type DetectFn = Box<dyn FnMut(&str) -> anyhow::Result<Detection>>;
+    // A recipe's nodes get their millimetres from the config's calibration, as the daemon's
+    // do; detection files bring their own.
+    let mut mapping = None;
     let (source, mut detect): (String, DetectFn) = match &args.detections {
         Some(dir) => {
             let dir = dir.clone();
@@ -69,6 +74,7 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
         }
         None => {
             let config = args.config.load()?;
+            mapping = Some(config.mapping()?.current());
             let name = args
                 .recipe
                 .name
@@ -90,7 +96,21 @@ pub fn run(args: &Args) -> anyhow::Result<Report> {
     for stem in &stems {
         let truth_path = args.truth_dir.join(format!("{stem}.truth.json"));
         let truth = Truth::load(&truth_path)?;
-        let detection = detect(stem)?;
+        let mut detection = detect(stem)?;
+        if let Some(mapping) = mapping
+            .as_ref()
+            .filter(|_| !eval::nodes_mm(&truth).is_empty())
+        {
+            mapping
+                .check_image_size(detection.width, detection.height)
+                .map_err(|e| {
+                    crate::input_error(format!(
+                        "{stem}: the truth has millimetres, but the config's [calibration] cannot \
+                     give them: {e}"
+                    ))
+                })?;
+            mapping.fill_mm(&mut detection);
+        }
         if (detection.width, detection.height) != (truth.width, truth.height) {
             return Err(crate::input_error(format!(
                 "{stem}: detection is {}x{} but {} says {}x{}",
@@ -185,7 +205,12 @@ pub fn table(report: &Report) -> String {
     if emits_edges {
         header += &format!(" {:>6} {:>6}", "edge_P", "edge_R");
     }
-    header += &format!(" {:>8} {:>10}\n", "coverage", "false_line");
+    header += &format!(" {:>8} {:>10}", "coverage", "false_line");
+    let has_mm = report.total.metrics.node_rms_mm.is_some();
+    if has_mm {
+        header += &format!(" {:>7} {:>7}", "rms_mm", "max_mm");
+    }
+    header += "\n";
     out += &header;
     let cell = |v: Option<f64>, width: usize| match v {
         Some(v) => format!("{v:>width$.3}"),
@@ -207,10 +232,14 @@ pub fn table(report: &Report) -> String {
             out += &format!(" {} {}", cell(m.edge_precision, 6), cell(m.edge_recall, 6));
         }
         out += &format!(
-            " {} {}\n",
+            " {} {}",
             cell(m.wall_coverage, 8),
             cell(m.false_line_rate, 10)
         );
+        if has_mm {
+            out += &format!(" {} {}", cell(m.node_rms_mm, 7), cell(m.node_worst_mm, 7));
+        }
+        out += "\n";
     }
     out
 }

@@ -1,8 +1,10 @@
 //! `honeycombd listen`: decodes and prints serial protocol traffic for someone debugging a
 //! controller. It only listens, never answers: connect it to a second adapter tapping the line
 //! (the daemon holds its own port exclusively). Besides each frame it prints each map version
-//! it could follow whole from the MAP chunks it saw.
+//! it could follow whole from the MAP chunks it saw, with a line per node the version brought
+//! and its millimetres (as `controller-sim` does).
 
+use crate::cli::controller_sim::node_lines;
 use crate::link::mapwire::{MapReceiver, Received};
 use crate::link::protocol::{self, Decoder, Message};
 use crate::link::sim;
@@ -34,6 +36,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let mut decoder = Decoder::new();
     let mut maps = MapReceiver::new();
+    // The version before, to tell a change's added and moved nodes from the ones it kept.
+    let mut held: Option<crate::link::mapwire::WireMap> = None;
     let mut frame_bytes = Vec::new();
     let mut buf = [0u8; 1024];
     let stdout = std::io::stdout();
@@ -69,6 +73,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                             Received::Applied => {
                                 let map = maps.map().expect("just applied");
                                 let _ = writeln!(out, "{t:10.3}  {}", sim::summary(map, whole));
+                                for line in node_lines(held.as_ref(), map, whole) {
+                                    let _ = writeln!(out, "          {line}");
+                                }
+                                held = Some(map.clone());
                             }
                             // A listener cannot ask; it follows again from the next whole map.
                             Received::NeedWhole(gap) => {

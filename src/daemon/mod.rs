@@ -90,6 +90,7 @@ pub fn sinks_from_config(
         sinks.push(Box::new(OverlaySink::new(
             &config.output.overlay,
             config.output.overlay_every,
+            Some(mapping.clone()),
         )));
     }
     Ok(sinks)

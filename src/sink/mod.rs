@@ -7,6 +7,7 @@ pub mod json;
 pub mod overlay;
 pub mod serial;
 pub mod stats;
+pub mod text;
 
 pub use json::JsonSink;
 pub use overlay::OverlaySink;

@@ -23,6 +23,11 @@
 //!   to the frame border than 1.1 × the longest truth wall + 2 px is left out of the
 //!   false-line rate.
 //!
+//! * **Millimetres** (only when the truth carries them, as the 3D synthetic scenes' truth
+//!   does in `params.nodes_mm`, and the detected nodes carry `x_mm`, `y_mm`): the RMS and the
+//!   worst of the matched pairs' distances in machine millimetres, so the calibration is
+//!   scored with the detector, end to end, where the knife meets the nodes.
+//!
 //! Counts, not ratios, are kept per image so that [`total`] pools them over a set of images
 //! (micro average) and the pooled matched distances give the set's RMS and p95.
 
@@ -72,6 +77,10 @@ pub struct ImageScore {
     /// pixels; pairs within a pixel of the centre have no direction and are left out.
     #[serde(skip)]
     pub matched_radial_px: Vec<f64>,
+    /// Distances of the matched pairs in millimetres, where the truth and the detected node
+    /// both have them (left out of reports: the RMS and the worst say it).
+    #[serde(skip)]
+    pub matched_distances_mm: Vec<f64>,
     /// Whether the recipe emitted any edge (edge metrics are reported only then).
     #[serde(skip)]
     pub emits_edges: bool,
@@ -100,6 +109,9 @@ pub struct Metrics {
     pub node_p95_px: Option<f64>,
     /// Mean radial offset of the matched nodes, pixels (negative: pulled toward the centre).
     pub node_radial_px: Option<f64>,
+    /// RMS and worst of the matched nodes' distances in millimetres, when the truth has them.
+    pub node_rms_mm: Option<f64>,
+    pub node_worst_mm: Option<f64>,
     pub edge_precision: Option<f64>,
     pub edge_recall: Option<f64>,
     pub wall_coverage: Option<f64>,
@@ -134,6 +146,18 @@ impl ImageScore {
     pub fn node_rms_px(&self) -> Option<f64> {
         let d = &self.matched_distances_px;
         (!d.is_empty()).then(|| (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt())
+    }
+
+    /// Root mean square of the matched distances in millimetres.
+    pub fn node_rms_mm(&self) -> Option<f64> {
+        let d = &self.matched_distances_mm;
+        (!d.is_empty()).then(|| (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt())
+    }
+
+    /// The largest matched distance in millimetres.
+    pub fn node_worst_mm(&self) -> Option<f64> {
+        let d = &self.matched_distances_mm;
+        (!d.is_empty()).then(|| d.iter().copied().fold(0.0, f64::max))
     }
 
     /// Mean of the matched nodes' radial offsets, pixels: a systematic pull toward or away from
@@ -192,6 +216,8 @@ impl ImageScore {
             node_rms_px: self.node_rms_px(),
             node_p95_px: self.node_p95_px(),
             node_radial_px: self.node_radial_px(),
+            node_rms_mm: self.node_rms_mm(),
+            node_worst_mm: self.node_worst_mm(),
             edge_precision: self.edge_precision(),
             edge_recall: self.edge_recall(),
             wall_coverage: self.wall_coverage(),
@@ -210,6 +236,8 @@ impl ImageScore {
             .extend_from_slice(&other.matched_distances_px);
         self.matched_radial_px
             .extend_from_slice(&other.matched_radial_px);
+        self.matched_distances_mm
+            .extend_from_slice(&other.matched_distances_mm);
         self.emits_edges |= other.emits_edges;
         self.edges_truth += other.edges_truth;
         self.edges_detected += other.edges_detected;
@@ -296,12 +324,20 @@ pub fn score(detection: &Detection, truth: &Truth) -> ImageScore {
         let inner = MARGIN_PX + r;
         p.x < inner || p.y < inner || p.x > w - 1.0 - inner || p.y > h - 1.0 - inner
     };
+    let truth_mm = nodes_mm(truth);
     let mut border_ignored = vec![false; detection.nodes.len()];
     for (i, m) in matching.iter().enumerate() {
         match m {
             Some((t, d)) => {
                 score.nodes_matched += 1;
                 score.matched_distances_px.push(*d);
+                let n = &detection.nodes[i];
+                let truth_node = truth_mm.get(truth.nodes[*t].id as usize);
+                if let (Some(x), Some(y), Some(tm)) = (n.x_mm, n.y_mm, truth_node) {
+                    score
+                        .matched_distances_mm
+                        .push((x - tm[0]).hypot(y - tm[1]));
+                }
                 let (tp, dp) = (truth_points[*t], detected_points[i]);
                 let (rx, ry) = (tp.x - 0.5 * (w - 1.0), tp.y - 0.5 * (h - 1.0));
                 let r = rx.hypot(ry);
@@ -421,6 +457,16 @@ pub fn score(detection: &Detection, truth: &Truth) -> ImageScore {
         }
     }
     score
+}
+
+/// The truth's nodes in millimetres, indexed by node id (`params.nodes_mm`, written by the 3D
+/// synthetic scenes); empty when the truth has none.
+pub fn nodes_mm(truth: &Truth) -> Vec<[f64; 2]> {
+    truth
+        .params
+        .get("nodes_mm")
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or_default()
 }
 
 fn ordered(a: usize, b: usize) -> (usize, usize) {

@@ -337,6 +337,14 @@ pub fn render(board: &Board) -> String {
             "Height of the block's top face the calibration maps onto, mm.",
             m.block_height_mm(),
         );
+        if let Some(rms) = m.reprojection_rms_px() {
+            out.one(
+                "honeycombd_calibration_rms_px",
+                "gauge",
+                "Reprojection RMS the calibration in use was made with, pixels.",
+                rms,
+            );
+        }
     }
     board.view.render(&mut out);
     out.family(

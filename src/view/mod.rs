@@ -15,6 +15,7 @@ pub mod server;
 
 use crate::calib::SharedMapping;
 use crate::link::LinkMonitor;
+use crate::map::MapSnapshot;
 use crate::recipe::detection::Detection;
 use crate::sink::stats::Stats;
 use crate::sink::{FrameResult, Sink};
@@ -128,6 +129,10 @@ pub struct Latest {
     pub map_id: u32,
     pub map_version: u32,
     pub detection: Detection,
+    /// The block map as of this frame, with each node's age, for the picture.
+    pub map: Arc<MapSnapshot>,
+    /// Frames since the map last took one in ([`crate::sink::overlay::Scene::unfused_frames`]).
+    pub unfused_frames: u32,
     /// When it reached the sinks.
     pub at: Instant,
 }
@@ -202,6 +207,7 @@ pub struct ViewSink {
     last_frame: Option<Instant>,
     second_start: Instant,
     second_results: u64,
+    unfused: crate::sink::overlay::Unfused,
 }
 
 impl ViewSink {
@@ -239,6 +245,7 @@ impl ViewSink {
             last_frame: None,
             second_start: Instant::now(),
             second_results: 0,
+            unfused: Default::default(),
         })
     }
 
@@ -264,6 +271,8 @@ impl Sink for ViewSink {
             map_id: result.map.map_id,
             map_version: result.map.version,
             detection: result.detection.clone(),
+            map: result.map.clone(),
+            unfused_frames: self.unfused.next(result.map_status),
             at: now,
         });
         if self

@@ -34,7 +34,7 @@ impl Pictures {
         }
         let encoded = Arc::new(Encoded {
             seq: frame.result.seq,
-            jpeg: overlay_jpeg(&frame),
+            jpeg: overlay_jpeg(&frame, board.mapping().as_deref()),
         });
         board.view.encoded.fetch_add(1, Ordering::Relaxed);
         *last = Some(encoded.clone());
@@ -42,9 +42,18 @@ impl Pictures {
     }
 }
 
-/// The frame with its detection drawn (nodes red, walls blue), as JPEG.
-pub fn overlay_jpeg(frame: &Frame) -> Vec<u8> {
-    let rgb = crate::sink::overlay::draw(&frame.gray, &frame.result.detection);
+/// The frame with the block map (or its detection) and the legend drawn
+/// ([`crate::sink::overlay::draw_scene`]), as JPEG.
+pub fn overlay_jpeg(frame: &Frame, mapping: Option<&crate::calib::Mapping>) -> Vec<u8> {
+    let result = &frame.result;
+    let scene = crate::sink::overlay::Scene {
+        detection: &result.detection,
+        map: Some(&result.map),
+        map_status: Some(result.map_status),
+        unfused_frames: result.unfused_frames,
+        mapping,
+    };
+    let rgb = crate::sink::overlay::draw_scene(&frame.gray, &scene);
     let mut out = Vec::with_capacity(rgb.len() / 8);
     // Writing into a Vec cannot fail, and the image's size is the frame's own.
     let _ = JpegEncoder::new_with_quality(&mut out, QUALITY).encode_image(&rgb);
