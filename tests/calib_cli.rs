@@ -149,6 +149,21 @@ fn bad_input_is_one_line_and_exit_2() {
             "at least 3",
         ),
         (
+            vec!["--board", "chessboard:9x6:inf"],
+            paths.clone(),
+            "positive number",
+        ),
+        (
+            vec!["--board", "chessboard:9x6:NaN"],
+            paths.clone(),
+            "positive number",
+        ),
+        (
+            vec!["--board", "chessboard:10x7:30"],
+            paths.clone(),
+            "shows a board of 9x6 inner corners, not the 10x7 of --board",
+        ),
+        (
             vec!["--board", "chessboard:9x6:30"],
             vec![paths[0].clone(), paths[0].clone(), paths[0].clone()],
             "at least 3",
@@ -164,4 +179,54 @@ fn bad_input_is_one_line_and_exit_2() {
         assert!(!stderr.contains("panicked"), "{stderr}");
         assert!(!out_path.exists());
     }
+}
+
+/// Views that all lie nearly flat (tilts under 2°) leave the focal length unobservable: the
+/// error says so and says what to do.
+#[test]
+fn views_all_flat_are_refused_with_the_tilt_to_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = lens();
+    let paths: Vec<PathBuf> = (0..5)
+        .map(|k| {
+            let a = k as f64 * 1.3;
+            let pose = Pose {
+                rvec: [0.03 * a.cos(), 0.03 * a.sin(), 0.1 * a.sin()],
+                tvec: [-120.0 + 30.0 * a.cos(), -75.0 + 25.0 * a.sin(), 1000.0],
+            };
+            let img = render(
+                &BOARD,
+                &BoardView {
+                    camera: cam,
+                    pose,
+                    blur_px: 0.8,
+                    noise: 1.0,
+                    light_gradient: 0.1,
+                    supersample: 2,
+                },
+                k,
+            );
+            let path = dir.path().join(format!("flat_{k}.png"));
+            img.save(&path).unwrap();
+            path
+        })
+        .collect();
+    let out_path = dir.path().join("never.toml");
+    let out = calibrate(
+        &[
+            "--board",
+            "chessboard:9x6:30",
+            "--out",
+            out_path.to_str().unwrap(),
+        ],
+        &paths,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stderr.trim_end().lines().last().unwrap_or("");
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        last.contains("too alike") && last.contains("tilt the board by 15°"),
+        "{stderr}"
+    );
+    assert!(!out_path.exists());
 }

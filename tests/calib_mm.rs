@@ -94,3 +94,33 @@ fn a_calibration_for_another_image_size_is_refused() {
     );
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
 }
+
+#[test]
+fn non_finite_numbers_in_the_calibration_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    for (from, to, says) in [
+        ("k1 = -0.2", "k1 = nan", "k1"),
+        ("fx = 400.0", "fx = inf", "fx"),
+        (
+            "block_height_mm = 30.0",
+            "block_height_mm = -inf",
+            "block_height_mm",
+        ),
+        (
+            "tvec = [-20.0, 15.0, 600.0]",
+            "tvec = [-20.0, nan, 600.0]",
+            "table",
+        ),
+    ] {
+        let config = CAMERA_CONFIG.replace(from, to);
+        assert_ne!(config, CAMERA_CONFIG, "{from}");
+        let out = detect(dir.path(), &config);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{to}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{to}: {stderr}");
+        assert!(
+            stderr.contains(says) && !stderr.contains("panicked"),
+            "{to}: {stderr}"
+        );
+    }
+}

@@ -36,8 +36,14 @@ pub struct FoundGrid {
 
 /// Smoothing before the Hessian, pixels: X-junctions of squares from ~10 px up respond.
 const HESSIAN_SIGMA: f64 = 1.5;
-/// Half-size of the sub-pixel window, pixels.
+/// Half-size of the sub-pixel window while candidates are sought, pixels.
 const SUBPIX_RADIUS: i32 = 5;
+/// Once the grid is known, each corner is refined again in a window of this fraction of the
+/// distance to its nearest grid neighbour (within the limits below): only the four edges
+/// through the corner reach that far, and a window of 2 × 0.4 squares averages 3–5 times
+/// the gradients of the small one, as OpenCV's usual 11 (half-size) window on large squares.
+const GRID_WINDOW_FRACTION: f64 = 0.4;
+const MAX_SUBPIX_RADIUS: i32 = 15;
 /// Radius of the X-corner test circle, pixels.
 const RING_RADIUS: f64 = 4.0;
 
@@ -63,11 +69,40 @@ pub fn find_grid(image: &GrayImage) -> Option<FoundGrid> {
     let fine = blur(&raw, w, h, 0.7);
     let candidates: Vec<[f64; 2]> = saddle_candidates(&smooth, w, h)
         .into_iter()
-        .filter_map(|p| refine(&fine, w, h, p))
+        .filter_map(|p| refine(&fine, w, h, p, SUBPIX_RADIUS))
         .filter(|&p| is_x_corner(&fine, w, h, p))
         .collect();
     let candidates = dedupe(candidates, 2.0);
-    grow_grid(&candidates)
+    let mut grid = grow_grid(&candidates)?;
+    refine_in_grid_windows(&mut grid, &fine, w, h);
+    Some(grid)
+}
+
+/// Refines every grid corner again in a window sized by its grid neighbours (see
+/// [`GRID_WINDOW_FRACTION`]); a corner whose larger window does not converge near the first
+/// answer keeps that answer.
+fn refine_in_grid_windows(grid: &mut FoundGrid, d: &[f32], w: usize, h: usize) {
+    let at: HashMap<(i32, i32), [f64; 2]> =
+        grid.corners.iter().map(|c| ((c.i, c.j), c.px)).collect();
+    for c in &mut grid.corners {
+        let spacing = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+            .iter()
+            .filter_map(|(di, dj)| at.get(&(c.i + di, c.j + dj)))
+            .map(|q| (q[0] - c.px[0]).hypot(q[1] - c.px[1]))
+            .fold(f64::INFINITY, f64::min);
+        if !spacing.is_finite() {
+            continue;
+        }
+        let radius = ((GRID_WINDOW_FRACTION * spacing) as i32).min(MAX_SUBPIX_RADIUS);
+        if radius <= SUBPIX_RADIUS {
+            continue;
+        }
+        if let Some(p) = refine(d, w, h, c.px, radius) {
+            if (p[0] - c.px[0]).hypot(p[1] - c.px[1]) < 1.0 {
+                c.px = p;
+            }
+        }
+    }
 }
 
 /// Separable Gaussian blur, edges clamped.
@@ -146,8 +181,7 @@ fn sample(d: &[f32], w: usize, h: usize, x: f64, y: f64) -> f64 {
 }
 
 /// The gradient-orthogonality corner near `p`; `None` when it wanders off or degenerates.
-fn refine(d: &[f32], w: usize, h: usize, start: [f64; 2]) -> Option<[f64; 2]> {
-    let r = SUBPIX_RADIUS;
+fn refine(d: &[f32], w: usize, h: usize, start: [f64; 2], r: i32) -> Option<[f64; 2]> {
     let mut q = start;
     for _ in 0..20 {
         let (mut a, mut b, mut c, mut bx, mut by) = (0.0, 0.0, 0.0, 0.0, 0.0);

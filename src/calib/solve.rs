@@ -341,7 +341,48 @@ fn normal_equations(
     (jtj, jtr, ss)
 }
 
+/// The corner noise the priors are weighed against, pixels (what the detector reaches on
+/// a sharp board; see `docs/calibration.md`).
+const PRIOR_NOISE_PX: f64 = 0.1;
+
+/// Weak priors on the lens parameters (LM order; `None`: none): what a lens is before the
+/// views say otherwise. The principal point near the image centre (σ 5 % of the image),
+/// distortion near none (σ 1 for k1..k3, 0.005 for p1, p2). Where the views determine a
+/// parameter they outweigh its prior by far; where they cannot — k2, k3 and the decentring
+/// terms of a long lens, whose corners are a few hundredths of the focal length off axis —
+/// the prior keeps it from wandering off with the noise and dragging the principal point and
+/// the table pose's tilt with it, which moves the camera centre sideways and every node of a
+/// raised top face by (block height / camera height) × that shift.
+fn lens_prior(width: u32, height: u32) -> [(f64, Option<f64>); 9] {
+    let (w, h) = (f64::from(width), f64::from(height));
+    [
+        (0.0, None),
+        (0.0, None),
+        ((w - 1.0) / 2.0, Some(0.05 * w)),
+        ((h - 1.0) / 2.0, Some(0.05 * h)),
+        (0.0, Some(1.0)),
+        (0.0, Some(1.0)),
+        (0.0, Some(0.005)),
+        (0.0, Some(0.005)),
+        (0.0, Some(1.0)),
+    ]
+}
+
+/// The priors' share of the cost, in the units of the squared reprojection residuals.
+fn prior_cost(cam: &Camera) -> f64 {
+    let lens = lens_params(cam);
+    lens_prior(cam.width, cam.height)
+        .iter()
+        .zip(lens)
+        .filter_map(|(&(mean, sigma), v)| sigma.map(|s| ((v - mean) * PRIOR_NOISE_PX / s).powi(2)))
+        .sum()
+}
+
 fn total_cost(cam: &Camera, poses: &[Pose], views: &[&View]) -> f64 {
+    prior_cost(cam) + reprojection_cost(cam, poses, views)
+}
+
+fn reprojection_cost(cam: &Camera, poses: &[Pose], views: &[&View]) -> f64 {
     views
         .iter()
         .zip(poses)
@@ -374,6 +415,14 @@ fn refine(cam: &mut Camera, poses: &mut [Pose], views: &[&View]) {
                 for c in 0..15 {
                     a[(idx(r), idx(c))] += jtj[(r, c)];
                 }
+            }
+        }
+        let lens = lens_params(cam);
+        for (k, &(mean, sigma)) in lens_prior(cam.width, cam.height).iter().enumerate() {
+            if let Some(sigma) = sigma {
+                let w2 = (PRIOR_NOISE_PX / sigma).powi(2);
+                a[(k, k)] += w2;
+                g[k] += w2 * (lens[k] - mean);
             }
         }
         let mut improved = false;

@@ -136,6 +136,19 @@ pub fn judge(grid: Option<FoundGrid>, board: BoardSpec, table: bool) -> Result<V
         Some(g) if table => match g.as_whole_board(board.cols, board.rows) {
             Some(whole) => Verdict::Use(whole),
             None => {
+                let whole = g.corners.len() == (g.cols * g.rows) as usize;
+                let (a, b) = if (g.cols >= g.rows) == (board.cols >= board.rows) {
+                    (g.cols, g.rows)
+                } else {
+                    (g.rows, g.cols)
+                };
+                if whole && (a, b) != (board.cols, board.rows) {
+                    return Err(format!(
+                        "the table view shows a board of {a}x{b} inner corners, not the {}x{} \
+                         of --board: check --board, or show the whole board",
+                        board.cols, board.rows
+                    ));
+                }
                 return Err(format!(
                     "the table view must show the whole {}x{} board; {} of its {} corners \
                      were found",
@@ -143,7 +156,7 @@ pub fn judge(grid: Option<FoundGrid>, board: BoardSpec, table: bool) -> Result<V
                     board.rows,
                     g.corners.len(),
                     board.cols * board.rows
-                ))
+                ));
             }
         },
         Some(g) if g.corners.len() >= 6 => Verdict::Use(g),

@@ -1,5 +1,7 @@
 //! `honeycombd synth`: writes synthetic frames of a preset with their truth files
-//! (`STEM.png` and `STEM.truth.json`, `STEM = PRESET_SEED`) for seeds `seed..seed+count`.
+//! (`STEM.png` and `STEM.truth.json`, `STEM = PRESET_SEED`) for seeds `seed..seed+count`,
+//! or with `--scene DIR` one calibration scene (board views, table view, block recording,
+//! truth and the true camera; `docs/synth.md`).
 
 use crate::source::frame::{PixelFormat, RawFrame};
 use std::path::PathBuf;
@@ -8,14 +10,19 @@ use std::path::PathBuf;
 pub struct Args {
     /// What kind of frame (clean, paper, parallax, stretched, small_cells, large_cells, hd,
     /// defects, backlit; ray-cast in 3D: 3d_above, 3d_table, 3d_deep, 3d_tilt, 3d_blur).
-    #[arg(long)]
-    pub preset: String,
+    #[arg(long, required_unless_present = "scene", conflicts_with = "scene")]
+    pub preset: Option<String>,
     /// First seed; each seed is a different block, camera and lighting.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Directory to write into (created if missing).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "scene", conflicts_with = "scene")]
+    pub out: Option<PathBuf>,
+    /// Write one calibration scene of seed `--seed` into this directory instead: board
+    /// views, the table view, a recording of a block on the table through the same camera,
+    /// the truth in the table board's millimetres and the true camera.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "recording"])]
+    pub scene: Option<PathBuf>,
     /// How many frames, with seeds `seed`, `seed + 1`, ...
     #[arg(long, default_value_t = 1)]
     pub count: u32,
@@ -23,8 +30,8 @@ pub struct Args {
     /// files: the frames as a camera would deliver them at 30 frames/s, each with its truth.
     #[arg(long, value_name = "FORMAT")]
     pub recording: Option<String>,
-    /// Image size of a 3D preset, e.g. 640x480 (default 1280x960; the camera sees more of
-    /// the block, at the same scale).
+    /// Image size of a 3D preset or a scene, e.g. 640x480 (default 1280x960; a 3D preset's
+    /// camera sees more of the block, at the same scale).
     #[arg(long, value_name = "WxH")]
     pub size: Option<String>,
 }
@@ -33,11 +40,50 @@ pub struct Args {
 const FRAME_INTERVAL_US: u64 = 33_333;
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    use crate::tools::synth::{scene3d, PRESETS};
-    let three_d = scene3d::PRESETS.contains(&args.preset.as_str());
-    if !three_d && !PRESETS.contains(&args.preset.as_str()) {
+    use crate::tools::synth::{scene, scene3d, PRESETS};
+    if let Some(dir) = &args.scene {
+        let size = match &args.size {
+            Some(text) => parse_size(text)?,
+            None => scene::DEFAULT_SIZE,
+        };
+        if dir.join("block").exists() {
+            return Err(crate::input_error(format!(
+                "{}: already holds a scene; give an empty or new directory",
+                dir.display()
+            )));
+        }
+        let started = std::time::Instant::now();
+        let written = scene::write(dir, args.seed, size)?;
+        let s = &written.scene;
+        println!(
+            "{}: scene {}: {}x{}, {:.3} mm/px, camera {:.0} mm up, tilt {:.1}°, k1 {:.3}, \
+             block {:.1} mm, {} views of {}, {} frames of {} nodes, {:.1} s",
+            dir.display(),
+            s.seed,
+            s.width,
+            s.height,
+            s.mm_per_px,
+            s.camera_height_mm,
+            s.tilt_deg,
+            s.camera.k1,
+            s.block_height_mm,
+            s.view_poses.len(),
+            s.board,
+            scene::BLOCK_FRAMES,
+            written.nodes,
+            started.elapsed().as_secs_f64()
+        );
+        return Ok(());
+    }
+    let (Some(preset), Some(out)) = (args.preset.clone(), args.out.clone()) else {
+        return Err(crate::input_error(
+            "give --preset NAME and --out DIR, or --scene DIR",
+        ));
+    };
+    let three_d = scene3d::PRESETS.contains(&preset.as_str());
+    if !three_d && !PRESETS.contains(&preset.as_str()) {
         // Same message as the library's, before any directory is created.
-        crate::tools::synth::render(&args.preset, args.seed)?;
+        crate::tools::synth::render(&preset, args.seed)?;
     }
     let size = match &args.size {
         None => None,
@@ -45,7 +91,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             return Err(crate::input_error(format!(
                 "--size: only the 3D presets ({}) take a size; `{}` has its own",
                 scene3d::PRESETS.join(", "),
-                args.preset
+                preset
             )))
         }
         Some(text) => Some(parse_size(text)?),
@@ -53,11 +99,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.count == 0 {
         return Err(crate::input_error("--count: must be at least 1"));
     }
-    std::fs::create_dir_all(&args.out).map_err(|e| {
-        crate::input_error(format!(
-            "{}: cannot create directory: {e}",
-            args.out.display()
-        ))
+    std::fs::create_dir_all(&out).map_err(|e| {
+        crate::input_error(format!("{}: cannot create directory: {e}", out.display()))
     })?;
     let mut recording = match &args.recording {
         None => None,
@@ -69,7 +112,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                         "--recording {name}: not a camera format (GREY, YUYV, MJPEG)"
                     ))
                 })?;
-            Some((format, crate::source::recording::Writer::create(&args.out)?))
+            Some((format, crate::source::recording::Writer::create(&out)?))
         }
     };
     for k in 0..u64::from(args.count) {
@@ -79,9 +122,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
         let started = std::time::Instant::now();
         let (image, truth) = if three_d {
-            scene3d::render(&args.preset, seed, size)?
+            scene3d::render(&preset, seed, size)?
         } else {
-            crate::tools::synth::render(&args.preset, seed)?
+            crate::tools::synth::render(&preset, seed)?
         };
         let render_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some((format, writer)) = recording.as_mut() {
@@ -96,19 +139,19 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             writer.write(&frame, Some(&truth))?;
             println!(
                 "{}: frame {k} ({} seed {seed}): {} nodes, {} bytes",
-                args.out.display(),
-                args.preset,
+                out.display(),
+                preset,
                 truth.nodes.len(),
                 frame.data.len()
             );
             continue;
         }
-        let stem = format!("{}_{seed}", args.preset);
-        let png = args.out.join(format!("{stem}.png"));
+        let stem = format!("{}_{seed}", preset);
+        let png = out.join(format!("{stem}.png"));
         image
             .save(&png)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", png.display()))?;
-        let json = args.out.join(format!("{stem}.truth.json"));
+        let json = out.join(format!("{stem}.truth.json"));
         std::fs::write(&json, serde_json::to_string(&truth)?)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", json.display()))?;
         println!(

@@ -69,7 +69,8 @@ pub struct BoardView {
     pub supersample: u32,
 }
 
-/// Renders `view` of `board`; `seed` draws the light's direction and the noise.
+/// Renders `view` of `board`; `seed` draws the light's direction, the noise and where in
+/// each pixel its samples fall.
 ///
 /// ```
 /// use honeycombd::calib::model::{Camera, Pose};
@@ -92,6 +93,11 @@ pub fn render(board: &Chessboard, view: &BoardView, seed: u64) -> GrayImage {
     let centre = view.pose.camera_centre();
     let n = view.supersample.max(1);
     let step = 1.0 / f64::from(n);
+    // Each sample jittered within its cell of the pixel's n × n grid: on a grid of fixed
+    // sample points, an edge along a pixel row or column (the board lying square to the
+    // image, as the table view does) moves in steps of 1/n px, a corner error of up to
+    // 1/(2n) px shared by the whole row of corners — a tilt of the board to the solver.
+    let mut jitter = Rng::new(seed ^ 0x6a09_e667_f3bc_c909);
     let mut canvas = vec![0f32; w * h];
     for (y, row) in canvas.chunks_mut(w).enumerate() {
         for (x, out) in row.iter_mut().enumerate() {
@@ -99,8 +105,8 @@ pub fn render(board: &Chessboard, view: &BoardView, seed: u64) -> GrayImage {
             for sy in 0..n {
                 for sx in 0..n {
                     // Sample centres spread over the pixel's square, (x ± 0.5, y ± 0.5).
-                    let u = x as f64 - 0.5 + (f64::from(sx) + 0.5) * step;
-                    let v = y as f64 - 0.5 + (f64::from(sy) + 0.5) * step;
+                    let u = x as f64 - 0.5 + (f64::from(sx) + jitter.unit()) * step;
+                    let v = y as f64 - 0.5 + (f64::from(sy) + jitter.unit()) * step;
                     sum += match cam.ray([u, v]) {
                         Some(ray) => {
                             let d = [

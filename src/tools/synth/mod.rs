@@ -25,6 +25,7 @@ mod camera;
 mod lattice;
 mod raster;
 mod rng;
+pub mod scene;
 pub mod scene3d;
 pub mod sequence;
 

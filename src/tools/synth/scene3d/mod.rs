@@ -320,6 +320,54 @@ pub fn render(
     }
     let p = Params::for_preset(preset, seed, size)?;
     let view = make_view(&p);
+    render_params(preset, seed, &p, &view, 0)
+}
+
+/// Renders the block of 3D preset `preset`, seed `seed`, `height_mm` tall on the table, seen
+/// through `view` instead of the preset's own camera (a calibration scene's camera, whose
+/// table frame is the table board's: the block stands on z = 0, z points away from the
+/// camera). Cell and foil keep the preset's size in pixels at the top face, so their
+/// millimetres follow the camera's scale. `frame` draws only the sensor noise: frames 0, 1, …
+/// of one seed are one still block filmed frame after frame.
+pub fn render_block(
+    preset: &str,
+    seed: u64,
+    view: &View,
+    height_mm: f64,
+    frame: u64,
+) -> anyhow::Result<(GrayImage, Truth)> {
+    let cam = &view.camera;
+    let mut p = Params::for_preset(preset, seed, [cam.width, cam.height])?;
+    let centre = view.pose.camera_centre();
+    let r = view.pose.rotation();
+    // The optical axis in the table frame, and how far along it the top face is.
+    let axis = [r[2][0], r[2][1], r[2][2]];
+    let distance = (-height_mm - centre[2]) / axis[2];
+    let mm_per_px = distance / cam.fx;
+    p.depth_mm = height_mm;
+    p.camera_distance_mm = distance;
+    p.foil_mm = p.foil_px * mm_per_px;
+    p.cell_mm = p.cell_px * mm_per_px;
+    p.tilt_deg = axis[2].clamp(-1.0, 1.0).acos().to_degrees();
+    p.tilt_azimuth_deg = axis[1].atan2(axis[0]).to_degrees();
+    [p.k1, p.k2, p.p1, p.p2] = [cam.k1, cam.k2, cam.p1, cam.p2];
+    p.principal_offset = [
+        cam.cx - (f64::from(cam.width) - 1.0) / 2.0,
+        cam.cy - (f64::from(cam.height) - 1.0) / 2.0,
+    ];
+    p.aspect = cam.fy / cam.fx;
+    render_params(preset, seed, &p, view, frame)
+}
+
+fn render_params(
+    preset: &str,
+    seed: u64,
+    p: &Params,
+    view: &View,
+    frame: u64,
+) -> anyhow::Result<(GrayImage, Truth)> {
+    let p = p.clone();
+    let view = *view;
     let eye = view.eye();
     let (layout, lattice) = make_layout(&p, &eye, &mut Rng::stream(preset, seed, "geometry"));
     let top = -p.depth_mm;
@@ -392,12 +440,11 @@ pub fn render(
     }
     layer.composite_onto(&mut canvas);
 
-    lens_and_sensor(
-        &p,
-        &eye,
-        &mut canvas,
-        &mut Rng::stream(preset, seed, "sensor"),
-    );
+    let sensor = match frame {
+        0 => Rng::stream(preset, seed, "sensor"),
+        k => Rng::stream(preset, seed, &format!("sensor {k}")),
+    };
+    lens_and_sensor(&p, &eye, &mut canvas, &mut { sensor });
     let mut image = GrayImage::from_fn(p.width, p.height, |x, y| {
         image::Luma([canvas[y as usize * w + x as usize]
             .round()
