@@ -19,19 +19,16 @@ fn lens() -> Camera {
         .with_distortion([-0.3, 0.1, -0.0007, 0.0009, -0.02])
 }
 
-/// Writes the views (the first is the table view, lying nearly flat) and returns their paths
-/// and poses.
-fn write_views(dir: &std::path::Path, count: usize) -> (Vec<PathBuf>, Vec<Pose>) {
-    let cam = lens();
-    let poses = view_poses(&cam, &BOARD, count, 11);
-    let paths = poses
+/// Writes `poses` of the board as `STEM_NN.png` views through [`lens`].
+fn write_poses(dir: &std::path::Path, stem: &str, poses: &[Pose]) -> Vec<PathBuf> {
+    poses
         .iter()
         .enumerate()
         .map(|(k, pose)| {
             let img = render(
                 &BOARD,
                 &BoardView {
-                    camera: cam,
+                    camera: lens(),
                     pose: *pose,
                     blur_px: 0.8,
                     noise: 1.5,
@@ -40,12 +37,18 @@ fn write_views(dir: &std::path::Path, count: usize) -> (Vec<PathBuf>, Vec<Pose>)
                 },
                 100 + k as u64,
             );
-            let path = dir.join(format!("view_{k:02}.png"));
+            let path = dir.join(format!("{stem}_{k:02}.png"));
             img.save(&path).unwrap();
             path
         })
-        .collect();
-    (paths, poses)
+        .collect()
+}
+
+/// Writes the views (the first is the table view, lying nearly flat) and returns their paths
+/// and poses.
+fn write_views(dir: &std::path::Path, count: usize) -> (Vec<PathBuf>, Vec<Pose>) {
+    let poses = view_poses(&lens(), &BOARD, count, 11);
+    (write_poses(dir, "view", &poses), poses)
 }
 
 fn calibrate(args: &[&str], frames: &[PathBuf]) -> Output {
@@ -186,31 +189,16 @@ fn bad_input_is_one_line_and_exit_2() {
 #[test]
 fn views_all_flat_are_refused_with_the_tilt_to_use() {
     let dir = tempfile::tempdir().unwrap();
-    let cam = lens();
-    let paths: Vec<PathBuf> = (0..5)
+    let poses: Vec<Pose> = (0..5)
         .map(|k| {
             let a = k as f64 * 1.3;
-            let pose = Pose {
+            Pose {
                 rvec: [0.03 * a.cos(), 0.03 * a.sin(), 0.1 * a.sin()],
                 tvec: [-120.0 + 30.0 * a.cos(), -75.0 + 25.0 * a.sin(), 1000.0],
-            };
-            let img = render(
-                &BOARD,
-                &BoardView {
-                    camera: cam,
-                    pose,
-                    blur_px: 0.8,
-                    noise: 1.0,
-                    light_gradient: 0.1,
-                    supersample: 2,
-                },
-                k,
-            );
-            let path = dir.path().join(format!("flat_{k}.png"));
-            img.save(&path).unwrap();
-            path
+            }
         })
         .collect();
+    let paths = write_poses(dir.path(), "flat", &poses);
     let out_path = dir.path().join("never.toml");
     let out = calibrate(
         &[

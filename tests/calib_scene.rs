@@ -9,12 +9,15 @@
 //! The fast test holds floors on one small scene; `benches/calib_table.sh` runs the ignored
 //! `table` test over several seeds at full size and prints the table of docs/results.md.
 
+mod pty_bridge;
+use pty_bridge::bridge;
+
 use honeycombd::calib::corners::find_grid;
 use honeycombd::calib::{CalibrationConfig, Mapping};
 use honeycombd::link::pty_pair;
 use nalgebra::{DMatrix, DVector};
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,28 +34,6 @@ fn run(args: &[&str]) -> (String, String) {
     );
     assert!(out.status.success(), "{args:?}:\n{stdout}{stderr}");
     (stdout, stderr)
-}
-
-/// Joins the master sides of two pty pairs, so that two programs can each open a device path.
-fn bridge(
-    mut a: serialport::TTYPort,
-    mut b: serialport::TTYPort,
-    stop: Arc<AtomicBool>,
-) -> std::thread::JoinHandle<()> {
-    use serialport::SerialPort;
-    std::thread::spawn(move || {
-        a.set_timeout(Duration::from_millis(2)).unwrap();
-        b.set_timeout(Duration::from_millis(2)).unwrap();
-        let mut buf = [0u8; 4096];
-        while !stop.load(Ordering::Relaxed) {
-            if let Ok(n) = a.read(&mut buf) {
-                let _ = b.write_all(&buf[..n]);
-            }
-            if let Ok(n) = b.read(&mut buf) {
-                let _ = a.write_all(&buf[..n]);
-            }
-        }
-    })
 }
 
 /// Plays `recording` through `config`'s calibration to `controller-sim --json` over ptys;

@@ -1,14 +1,16 @@
 //! `honeycombd controller-sim` and `honeycombd listen` as programs: real binaries on kernel
 //! ptys, their `--json` output checked node by node, and their errors on bad input.
 
+mod pty_bridge;
+use pty_bridge::bridge;
+
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::link::mapwire::{Transfer, WireMap};
 use honeycombd::link::protocol::{encode, Message};
 use honeycombd::link::sim::testmap;
 use honeycombd::link::{pty_pair, SerialConfig, SerialSink};
 use honeycombd::map::MapUpdate;
-use serialport::SerialPort;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -20,27 +22,6 @@ fn mapping() -> SharedMapping {
 }
 
 const BIN: &str = env!("CARGO_BIN_EXE_honeycombd");
-
-/// Joins the master sides of two pty pairs, so that two programs can each open a device path.
-fn bridge(
-    mut a: serialport::TTYPort,
-    mut b: serialport::TTYPort,
-    stop: Arc<AtomicBool>,
-) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        a.set_timeout(Duration::from_millis(2)).unwrap();
-        b.set_timeout(Duration::from_millis(2)).unwrap();
-        let mut buf = [0u8; 4096];
-        while !stop.load(Ordering::Relaxed) {
-            if let Ok(n) = a.read(&mut buf) {
-                let _ = b.write_all(&buf[..n]);
-            }
-            if let Ok(n) = b.read(&mut buf) {
-                let _ = a.write_all(&buf[..n]);
-            }
-        }
-    })
-}
 
 /// Kills the child if the test has not finished with it in time, so a broken tool fails the
 /// test instead of hanging CI on a read of its output.
