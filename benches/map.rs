@@ -4,9 +4,11 @@
 //! added while a gantry over 30 % of the view sweeps across; the confidence of honeycomb,
 //! blurred-noise and mostly covered frames. `tests/block_map.rs` holds short versions.
 //!
-//! Run: `cargo bench --bench map` (`-- --frames 200` for a shorter id run).
+//! Run: `cargo bench --bench map` (`-- --frames 200` for a shorter id run; `--profile dev`
+//! measures the same figures, only slower to run and quicker to build).
 
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
+use honeycombd::link::mapwire::{self, WireChange, WireMap};
 use honeycombd::map::{BlockMap, Confidence, MapConfig, MapSnapshot};
 use honeycombd::recipe::detection::Detection;
 use honeycombd::recipe::{detector, Detect, RecipeConfig, Trace};
@@ -42,6 +44,117 @@ fn ids_by_truth(map: &MapSnapshot, truth: &Truth) -> HashMap<u32, u32> {
         .collect()
 }
 
+/// Adds Gaussian noise of `sigma` grey levels to every pixel (frame `frame`'s own draw).
+fn add_noise(img: &mut image::GrayImage, sigma: f64, frame: u64) {
+    if sigma <= 0.0 {
+        return;
+    }
+    let mut state = frame.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut unit = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for p in img.pixels_mut() {
+        let (u, v) = (unit().max(1e-12), unit());
+        let g = (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos();
+        p[0] = (f64::from(p[0]) + sigma * g).round().clamp(0.0, 255.0) as u8;
+    }
+}
+
+/// The map's accuracy on a still block after `frames` frames (see the table's header).
+struct Accuracy {
+    single: f64,
+    fused: f64,
+    fused_f1: f64,
+    bias: f64,
+    noise: f64,
+    inner_single: f64,
+    inner_fused: f64,
+}
+
+fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u64) -> Accuracy {
+    let mut block = Block::new(preset, seed).expect("preset");
+    let mut map = new_map();
+    let mut single = eval::ImageScore::default();
+    // Each truth node's offsets in the frames that found it within eval's radius.
+    let mut offsets: HashMap<u32, Vec<[f64; 2]>> = HashMap::new();
+    let mut truth = None;
+    for i in 0..frames {
+        let (mut img, t) = block.render(&noisy(i)).expect("render");
+        add_noise(&mut img, sigma, i + 1);
+        let d = det.detect(&img, &mut Trace::timings_only());
+        single.add(&eval::score(&d, &t));
+        let r = eval::node_radius(&t);
+        for tn in &t.nodes {
+            let nearest = d
+                .nodes
+                .iter()
+                .map(|n| ((n.x - tn.x).hypot(n.y - tn.y), [n.x - tn.x, n.y - tn.y]))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((_, off)) = nearest.filter(|(dist, _)| *dist <= r) {
+                offsets.entry(tn.id).or_default().push(off);
+            }
+        }
+        map.observe(&d);
+        truth = Some(t);
+    }
+    let truth = truth.expect("frames");
+    let (w, h) = (f64::from(truth.width), f64::from(truth.height));
+    let margin = truth.cell_size_px;
+    let inner =
+        |x: f64, y: f64| x > margin && y > margin && x < w - 1.0 - margin && y < h - 1.0 - margin;
+    let fused = eval::score(
+        &map.snapshot().as_detection(truth.width, truth.height),
+        &truth,
+    );
+    let (mut bias2, mut noise2, mut nodes, mut samples) = (0.0, 0.0, 0.0, 0.0);
+    let (mut inner_single2, mut inner_samples) = (0.0, 0.0);
+    for v in offsets.values() {
+        let k = v.len() as f64;
+        let mean = [
+            v.iter().map(|p| p[0]).sum::<f64>() / k,
+            v.iter().map(|p| p[1]).sum::<f64>() / k,
+        ];
+        bias2 += mean[0].powi(2) + mean[1].powi(2);
+        nodes += 1.0;
+        for p in v {
+            noise2 += (p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2);
+            samples += 1.0;
+        }
+    }
+    let r = eval::node_radius(&truth);
+    for tn in truth.nodes.iter().filter(|n| inner(n.x, n.y)) {
+        for p in offsets.get(&tn.id).into_iter().flatten() {
+            inner_single2 += p[0].powi(2) + p[1].powi(2);
+            inner_samples += 1.0;
+        }
+    }
+    let (mut inner_fused2, mut inner_fused_n) = (0.0, 0.0);
+    for tn in truth.nodes.iter().filter(|n| inner(n.x, n.y)) {
+        let nearest = map
+            .snapshot()
+            .nodes
+            .iter()
+            .map(|n| (n.x_px - tn.x).hypot(n.y_px - tn.y))
+            .fold(f64::INFINITY, f64::min);
+        if nearest <= r {
+            inner_fused2 += nearest.powi(2);
+            inner_fused_n += 1.0;
+        }
+    }
+    Accuracy {
+        single: single.node_rms_px().unwrap_or(f64::NAN),
+        fused: fused.node_rms_px().unwrap_or(f64::NAN),
+        fused_f1: fused.node_f1().unwrap_or(f64::NAN),
+        bias: (bias2 / nodes).sqrt(),
+        noise: (noise2 / samples).sqrt(),
+        inner_single: (inner_single2 / inner_samples).sqrt(),
+        inner_fused: (inner_fused2 / inner_fused_n).sqrt(),
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let id_frames: u64 = args
@@ -51,34 +164,32 @@ fn main() {
         .map_or(1000, |v| v.parse().expect("--frames N"));
     let mut det = detector(&RecipeConfig::default(), None).expect("graph recipe");
 
-    println!("fused node RMS after 30 frames of sensor noise (eval's matching):");
-    println!("| preset | seed | single-frame RMS px | fused RMS px | ratio | fused F1 |");
-    println!("| --- | --- | --- | --- | --- | --- |");
+    println!("fused node RMS after 30 frames of sensor noise (eval's matching), with extra");
+    println!("Gaussian sensor noise sigma (grey levels) on top of the preset's own; bias: RMS of");
+    println!("each truth node's mean offset over the frames, noise: RMS scatter about it; floor:");
+    println!(
+        "the ratio a perfect mean of 30 frames would reach, sqrt(bias^2 + noise^2/30) / single;"
+    );
+    println!("inner: nodes farther than a cell from the frame border");
+    println!("| preset | seed | sigma | single RMS px | fused RMS px | ratio | fused F1 | bias px | noise px | floor | inner single | inner fused | inner ratio |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for (preset, seed) in [("clean", 1), ("paper", 1), ("paper", 2), ("hd", 1)] {
-        let mut block = Block::new(preset, seed).expect("preset");
-        let mut map = new_map();
-        let mut single = eval::ImageScore::default();
-        let mut truth = None;
-        for i in 0..30 {
-            let (d, t) = detect(&mut *det, &mut block, &noisy(i));
-            single.add(&eval::score(&d, &t));
-            map.observe(&d);
-            truth = Some(t);
+        for sigma in [0.0, 4.0, 8.0] {
+            let a = accuracy(&mut *det, preset, seed, sigma, 30);
+            println!(
+                "| {preset} | {seed} | {sigma} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                a.single,
+                a.fused,
+                a.fused / a.single,
+                a.fused_f1,
+                a.bias,
+                a.noise,
+                (a.bias.powi(2) + a.noise.powi(2) / 30.0).sqrt() / a.single,
+                a.inner_single,
+                a.inner_fused,
+                a.inner_fused / a.inner_single
+            );
         }
-        let truth = truth.expect("30 frames");
-        let fused = eval::score(
-            &map.snapshot().as_detection(truth.width, truth.height),
-            &truth,
-        );
-        let (s, f) = (
-            single.node_rms_px().unwrap_or(f64::NAN),
-            fused.node_rms_px().unwrap_or(f64::NAN),
-        );
-        println!(
-            "| {preset} | {seed} | {s:.4} | {f:.4} | {:.3} | {:.4} |",
-            f / s,
-            fused.node_f1().unwrap_or(f64::NAN)
-        );
     }
 
     println!("\nids over {id_frames} noisy frames (paper 1):");
@@ -87,9 +198,24 @@ fn main() {
     let mut first: HashMap<u32, u32> = HashMap::new();
     let mut changed = std::collections::HashSet::new();
     let mut truth = None;
+    // Versions, moved, added and removed nodes, and change body bytes after frame 100.
+    let mut settled = (0usize, 0usize, 0usize, 0usize, 0usize);
+    let mut published = WireMap::default();
     for i in 0..id_frames {
         let (d, t) = detect(&mut *det, &mut block, &noisy(1000 + i));
-        map.observe(&d);
+        if let Some(update) = map.observe(&d).update {
+            let wire = WireMap::from_snapshot(&update.snapshot);
+            // Past the first 100 frames the map has settled: what a still block costs.
+            if let (true, Some(delta)) = (i >= 100, &update.delta) {
+                settled.0 += 1;
+                settled.1 += delta.moved_nodes.len();
+                settled.2 += delta.added_nodes.len();
+                settled.3 += delta.removed_nodes.len();
+                let change = WireChange::between(&published, &wire);
+                settled.4 += mapwire::encode_change(&change).expect("sorted").len();
+            }
+            published = wire;
+        }
         for (tn, id) in ids_by_truth(map.snapshot(), &t) {
             if *first.entry(tn).or_insert(id) != id {
                 changed.insert(tn);
@@ -107,6 +233,15 @@ fn main() {
         100.0 * kept as f64 / first.len().max(1) as f64,
         map.snapshot().map_id,
         map.snapshot().version
+    );
+    println!(
+        "frames 100..{id_frames}: {} versions, nodes moved {}, added {}, removed {}, change bodies {} bytes ({:.1} a frame)",
+        settled.0,
+        settled.1,
+        settled.2,
+        settled.3,
+        settled.4,
+        settled.4 as f64 / id_frames.saturating_sub(100).max(1) as f64
     );
 
     println!("\na gantry over 30 % of the view sweeping across (paper 1, 60 frames):");

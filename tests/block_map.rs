@@ -55,10 +55,13 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
         (detect(&mut *det, &img), truth)
     };
 
-    // A still block under sensor noise: the fused map beats a single frame against truth.
+    // A still block under sensor noise: after 30 frames the fused map beats a single frame
+    // against truth (`cargo bench --bench map` measures 0.710 on this block; the frame
+    // border's wall ends, off the junction by the same pixels in every frame, are most of
+    // what is left).
     let mut single = eval::ImageScore::default();
     let mut truth = None;
-    for i in 0..6 {
+    for i in 0..30 {
         let (d, t) = frame(&mut block, &noisy(i));
         single.add(&eval::score(&d, &t));
         let seen = map.observe(&d);
@@ -89,7 +92,7 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
     let (single_rms, fused_rms) = (single.node_rms_px().unwrap(), fused.node_rms_px().unwrap());
     assert!(fused.node_f1().unwrap() > 0.995, "{:?}", fused.metrics());
     assert!(
-        fused_rms < 0.9 * single_rms,
+        fused_rms < 0.76 * single_rms,
         "fused {fused_rms} single {single_rms}"
     );
     let before = map.snapshot().clone();

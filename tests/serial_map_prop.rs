@@ -1,7 +1,8 @@
 //! The property of issue 14: any sequence of map versions and line faults leaves the
 //! controller's map equal to the daemon's. The daemon's `SerialSink` and the reference
 //! controller talk over real kernel ptys joined by a noisy line; the sequence mixes changes,
-//! new maps, bursts of versions, REQUESTs, garbage and silences of the controller.
+//! removals of nodes and walls, new maps, bursts of versions, REQUESTs, garbage and silences
+//! of the controller.
 
 use honeycombd::calib::{CalibrationConfig, Mapping, SharedMapping};
 use honeycombd::link::line::{Line, LineOptions};
@@ -25,6 +26,9 @@ fn mapping() -> SharedMapping {
 enum Step {
     /// Publish `n` new versions one after another without waiting.
     Versions(usize),
+    /// The map drops `n` nodes with their walls, and `n` walls between nodes that stay (what
+    /// the frames kept contradicting).
+    Remove(usize),
     /// A new block: a new map id.
     NewMap(usize),
     /// The controller asks for the whole map.
@@ -38,6 +42,7 @@ enum Step {
 fn step() -> impl Strategy<Value = Step> {
     prop_oneof![
         4 => (1usize..6).prop_map(Step::Versions),
+        2 => (1usize..20).prop_map(Step::Remove),
         1 => (1usize..400).prop_map(Step::NewMap),
         1 => Just(Step::Request),
         1 => prop::collection::vec(prop_oneof![Just(0u8), any::<u8>()], 1..300).prop_map(Step::Garbage),
@@ -96,6 +101,21 @@ proptest! {
                         newest = testmap::evolve(&newest, &mut rng);
                         offer(&sink, &newest);
                     }
+                }
+                Step::Remove(n) => {
+                    let mut next = newest.clone();
+                    next.version += 1;
+                    for _ in 0..*n {
+                        if next.nodes.len() > 1 {
+                            let gone = next.nodes.remove(rng.below(next.nodes.len() as u64) as usize).id;
+                            next.walls.retain(|w| w.a != gone && w.b != gone);
+                        }
+                        if !next.walls.is_empty() {
+                            next.walls.remove(rng.below(next.walls.len() as u64) as usize);
+                        }
+                    }
+                    newest = next;
+                    offer(&sink, &newest);
                 }
                 Step::NewMap(nodes) => {
                     newest = testmap::honeycomb(newest.map_id + 1, *nodes, rng.next_u64());

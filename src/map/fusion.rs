@@ -110,12 +110,15 @@ pub(super) struct Track {
     /// Names the track in wall keys while it has no id yet.
     key: u32,
     pub id: Option<u32>,
-    ring: Vec<[f64; 2]>,
+    /// The last observations: position and the degree the frame saw (capped at 3).
+    ring: Vec<Observation>,
     next: usize,
     pub fused: [f64; 2],
     pub seen: u32,
     streak: u32,
     pub last_frame: u64,
+    /// Frames in a row that saw every neighbour of the node but not the node.
+    contradicted: u32,
     /// Observed degrees up to 2 (at the frame border), 3, and 4 or more.
     degrees: [u32; 3],
 }
@@ -135,6 +138,8 @@ pub(super) struct Wall {
     pub seen: u32,
     streak: u32,
     pub last_frame: u64,
+    /// Frames in a row that saw both ends of the wall but not the wall.
+    contradicted: u32,
 }
 
 /// How a frame lies against the tracks: shift and the share of its nodes that matched.
@@ -170,6 +175,12 @@ pub(super) struct Fusion {
     pub wall_px: f64,
     observations: usize,
     confirm_frames: u32,
+    remove_frames: u32,
+    /// Ids of the nodes and walls removed since the last [`Self::take_removed`].
+    removed_nodes: Vec<u32>,
+    removed_walls: Vec<(u32, u32)>,
+    /// Per track: whether a neighbour was seen in this frame, and whether one was not.
+    neighbours: Vec<u8>,
     grid: Grid,
     assigned: Vec<u32>,
     nearest: Vec<f64>,
@@ -180,7 +191,7 @@ pub(super) struct Fusion {
 }
 
 impl Fusion {
-    pub fn new(observations: usize, confirm_frames: u32) -> Fusion {
+    pub fn new(observations: usize, confirm_frames: u32, remove_frames: u32) -> Fusion {
         Fusion {
             tracks: Vec::new(),
             walls: Default::default(),
@@ -191,6 +202,10 @@ impl Fusion {
             wall_px: 0.0,
             observations: observations.max(1),
             confirm_frames: confirm_frames.max(1),
+            remove_frames: remove_frames.max(1),
+            removed_nodes: Vec::new(),
+            removed_walls: Vec::new(),
+            neighbours: Vec::new(),
             grid: Grid::default(),
             assigned: Vec::new(),
             nearest: Vec::new(),
@@ -281,6 +296,7 @@ impl Fusion {
                     seen: 0,
                     streak: 0,
                     last_frame: 0,
+                    contradicted: 0,
                     degrees: [0; 3],
                 });
                 self.next_key += 1;
@@ -290,10 +306,14 @@ impl Fusion {
                 continue;
             }
             let track = &mut self.tracks[t as usize];
+            let seen = Observation {
+                pos: frame.pos[i],
+                degree: frame.degree[i].min(3),
+            };
             if track.ring.len() < self.observations {
-                track.ring.push(frame.pos[i]);
+                track.ring.push(seen);
             } else {
-                track.ring[track.next] = frame.pos[i];
+                track.ring[track.next] = seen;
             }
             track.next = (track.next + 1) % self.observations;
             track.streak = if track.last_frame + 1 == now {
@@ -317,6 +337,7 @@ impl Fusion {
                 seen: 0,
                 streak: 0,
                 last_frame: 0,
+                contradicted: 0,
             });
             if wall.last_frame == now {
                 continue;
@@ -329,6 +350,7 @@ impl Fusion {
             wall.seen += 1;
             wall.last_frame = now;
         }
+        self.remove_contradicted(now);
         // A tentative track or wall must be seen in every frame until it is confirmed.
         self.tracks
             .retain(|t| t.id.is_some() || t.last_frame == now);
@@ -351,34 +373,129 @@ impl Fusion {
     }
 }
 
+impl Fusion {
+    /// Counts, for every confirmed node and wall the frame `now` did not see, whether it
+    /// saw what is around it, and removes those contradicted in `remove_frames` frames in a
+    /// row. A node is contradicted when the frame saw every node it shares a wall with but
+    /// not the node; a wall, when the frame saw both its nodes but not the wall. Something
+    /// over the block hides a node's neighbours with it, so a hidden node is never
+    /// contradicted and stays, only older; what the frames keep contradicting was not there
+    /// (a chip on the table, a wall end at the frame border taken for a node) and goes.
+    fn remove_contradicted(&mut self, now: u64) {
+        const SEEN: u8 = 1;
+        const UNSEEN: u8 = 2;
+        self.neighbours.clear();
+        self.neighbours.resize(self.tracks.len(), 0);
+        // Tracks are kept in the order they were made, so their keys ascend.
+        let index = |tracks: &[Track], key: u32| {
+            tracks
+                .binary_search_by_key(&key, |t| t.key)
+                .expect("a wall's tracks exist")
+        };
+        for (&(ka, kb), wall) in self.walls.iter_mut() {
+            let (ia, ib) = (index(&self.tracks, ka), index(&self.tracks, kb));
+            let (seen_a, seen_b) = (
+                self.tracks[ia].last_frame == now,
+                self.tracks[ib].last_frame == now,
+            );
+            self.neighbours[ia] |= if seen_b { SEEN } else { UNSEEN };
+            self.neighbours[ib] |= if seen_a { SEEN } else { UNSEEN };
+            wall.contradicted = if seen_a && seen_b && wall.last_frame != now {
+                wall.contradicted + 1
+            } else {
+                0
+            };
+        }
+        let mut gone = false;
+        for (track, &around) in self.tracks.iter_mut().zip(&self.neighbours) {
+            track.contradicted = if track.last_frame != now && around == SEEN {
+                track.contradicted + 1
+            } else {
+                0
+            };
+            gone |= track.id.is_some() && track.contradicted >= self.remove_frames;
+        }
+        let remove_frames = self.remove_frames;
+        if gone {
+            for track in &self.tracks {
+                if let Some(id) = track.id.filter(|_| track.contradicted >= remove_frames) {
+                    self.removed_nodes.push(id);
+                    self.id_of_key.remove(&track.key);
+                }
+            }
+            self.tracks.retain(|t| t.contradicted < remove_frames);
+        }
+        let tracks = &self.tracks;
+        let kept = |key: u32| tracks.binary_search_by_key(&key, |t| t.key).is_ok();
+        let removed_walls = &mut self.removed_walls;
+        self.walls.retain(|&(ka, kb), wall| {
+            let keep = wall.contradicted < remove_frames && kept(ka) && kept(kb);
+            if let (false, Some(ids)) = (keep, wall.ids) {
+                removed_walls.push(ids);
+            }
+            keep
+        });
+    }
+
+    /// The ids of the nodes and walls removed since the last call, each list ascending.
+    pub fn take_removed(&mut self) -> (Vec<u32>, Vec<(u32, u32)>) {
+        let mut nodes = std::mem::take(&mut self.removed_nodes);
+        let mut walls = std::mem::take(&mut self.removed_walls);
+        nodes.sort_unstable();
+        walls.sort_unstable();
+        (nodes, walls)
+    }
+}
+
 /// The median of `values` (reordered).
 fn median(values: &mut [f64]) -> f64 {
     let mid = values.len() / 2;
     *values.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
-/// The mean of the observations within three median distances of their median point, so a
-/// frame that saw the node half hidden, or a false match, does not pull it.
-fn robust_mean(ring: &[[f64; 2]], scratch: &mut Vec<f64>) -> [f64; 2] {
-    if ring.len() < 3 {
-        let n = ring.len() as f64;
-        let s = ring
-            .iter()
-            .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
-        return [s[0] / n, s[1] / n];
+/// One frame's view of a track's node.
+#[derive(Debug, Clone, Copy)]
+struct Observation {
+    pos: [f64; 2],
+    /// Walls the frame saw meeting there, capped at 3.
+    degree: u8,
+}
+
+/// Observations of the most complete view that the ring holds at least this often count
+/// alone.
+const COMPLETE_VIEWS: usize = 3;
+
+/// The fused position of a track: the mean of its most complete views within three median
+/// distances of their median point.
+///
+/// A node seen with fewer walls than it has (the frame border or something over the block
+/// cuts them) is placed where the walls it kept end, pixels off the junction, and always the
+/// same pixels for a block lying still, so averaging does not remove it: once the ring holds
+/// [`COMPLETE_VIEWS`] views of the highest degree, the views of lower degree are left out.
+/// Among those, the median limit keeps a false match from pulling the node.
+fn robust_mean(ring: &[Observation], scratch: &mut Vec<f64>) -> [f64; 2] {
+    let best = (1..=3u8)
+        .rev()
+        .find(|&d| ring.iter().filter(|o| o.degree >= d).count() >= COMPLETE_VIEWS)
+        .unwrap_or(0);
+    let views = || ring.iter().filter(move |o| o.degree >= best).map(|o| o.pos);
+    let count = views().count();
+    if count < 3 {
+        let s = views().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+        return [s[0] / count as f64, s[1] / count as f64];
     }
     scratch.clear();
-    scratch.extend(ring.iter().map(|p| p[0]));
+    scratch.extend(views().map(|p| p[0]));
     let mx = median(scratch);
     scratch.clear();
-    scratch.extend(ring.iter().map(|p| p[1]));
+    scratch.extend(views().map(|p| p[1]));
     let my = median(scratch);
     scratch.clear();
-    scratch.extend(ring.iter().map(|p| (p[0] - mx).hypot(p[1] - my)));
+    scratch.extend(views().map(|p| (p[0] - mx).hypot(p[1] - my)));
     // The floor keeps identical observations (a noiseless source) from excluding each other.
     let limit = (3.0 * median(scratch)).max(0.05);
     let (mut s, mut n) = ([0.0, 0.0], 0.0);
-    for p in ring {
+    for p in views() {
         if (p[0] - mx).hypot(p[1] - my) <= limit {
             s = [s[0] + p[0], s[1] + p[1]];
             n += 1.0;

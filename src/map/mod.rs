@@ -12,9 +12,10 @@
 //! out (low confidence, or far from the map). Frames far from the map that agree with each
 //! other for `new_map_frames` frames in a row are a new block, or the block moved: they
 //! start a new map. Positions are fused in pixels, where the detector's noise is known, and
-//! published in table millimetres through the calibration. Nodes and walls are never
-//! removed from a map: a part of the block hidden for a while keeps its nodes, only older;
-//! a block that changed is a new map.
+//! published in table millimetres through the calibration. A part of the block hidden for a
+//! while keeps its nodes, only older; a block that changed is a new map. A node or wall is
+//! removed only when `remove_frames` frames in a row saw everything around it but not it
+//! (it was never there: a chip on the table, a wall end at the border taken for a node).
 
 mod confidence;
 mod fusion;
@@ -99,6 +100,9 @@ pub struct MapConfig {
     pub confirm_frames: u32,
     /// A published node is sent again when its fused position moved farther than this, mm.
     pub move_tolerance_mm: f64,
+    /// Frames in a row that must see every neighbour of a node but not the node (both ends
+    /// of a wall but not the wall) before it is removed from the map.
+    pub remove_frames: u32,
     /// A frame whose nodes lie farther than this from the map's (mm) does not belong to it.
     pub new_map_distance_mm: f64,
     /// Frames in a row that do not belong to the map but agree with each other before they
@@ -115,7 +119,10 @@ impl Default for MapConfig {
         MapConfig {
             observations: 30,
             confirm_frames: 3,
-            move_tolerance_mm: 0.05,
+            // The wire's unit: a coarser tolerance leaves the published nodes where the
+            // first frames put them, up to the tolerance off the fused position.
+            move_tolerance_mm: 0.01,
+            remove_frames: 60,
             new_map_distance_mm: 1.0,
             new_map_frames: 5,
             min_match: 0.5,
@@ -129,6 +136,7 @@ impl MapConfig {
         check_range("observations", self.observations, 1, 1000)?;
         check_range("confirm_frames", self.confirm_frames, 1, 1000)?;
         check_range("move_tolerance_mm", self.move_tolerance_mm, 0.0, 100.0)?;
+        check_range("remove_frames", self.remove_frames, 1, 100_000)?;
         check_range(
             "new_map_distance_mm",
             self.new_map_distance_mm,
@@ -183,7 +191,11 @@ pub struct BlockMap {
 impl BlockMap {
     pub fn new(config: &MapConfig, mapping: SharedMapping) -> BlockMap {
         BlockMap {
-            main: Fusion::new(config.observations as usize, config.confirm_frames),
+            main: Fusion::new(
+                config.observations as usize,
+                config.confirm_frames,
+                config.remove_frames,
+            ),
             config: config.clone(),
             mapping,
             challenger: None,
@@ -264,6 +276,7 @@ impl BlockMap {
             Fusion::new(
                 self.config.observations as usize,
                 self.config.confirm_frames,
+                self.config.remove_frames,
             )
         };
         let mut challenger = match self.challenger.take() {
@@ -290,7 +303,7 @@ impl BlockMap {
     }
 
     /// Brings `current` up to date with the main tracks; a new version when a node or wall
-    /// joined or a node moved by more than the tolerance.
+    /// joined or left, or a node moved by more than the tolerance.
     fn publish(&mut self, mapping: &Mapping) -> Option<MapUpdate> {
         let now = self.main.frames;
         let tolerance = self.config.move_tolerance_mm;
@@ -304,46 +317,50 @@ impl BlockMap {
             snapshot.map_id = 1;
             delta.map_id = 1;
         }
-        let known = snapshot.nodes.len();
-        snapshot.nodes.resize(
-            self.main.next_id as usize,
-            MapNode {
-                id: 0,
-                x_px: 0.0,
-                y_px: 0.0,
-                x_mm: 0.0,
-                y_mm: 0.0,
-                degree: 0,
-                seen: 0,
-                age_frames: 0,
-            },
-        );
+        let (removed_nodes, removed_walls) = self.main.take_removed();
+        for id in removed_nodes {
+            // A new map starts empty: what its tracks removed before was never published.
+            if let Ok(i) = snapshot.nodes.binary_search_by_key(&id, |n| n.id) {
+                snapshot.nodes.remove(i);
+                delta.removed_nodes.push(id);
+            }
+        }
+        for ids in removed_walls {
+            if let Ok(i) = snapshot.walls.binary_search_by_key(&ids, |w| (w.a, w.b)) {
+                snapshot.walls.remove(i);
+                delta.removed_walls.push(ids);
+            }
+        }
         for track in &self.main.tracks {
             let Some(id) = track.id else { continue };
-            let node = &mut snapshot.nodes[id as usize];
-            node.seen = track.seen;
-            node.age_frames = (now - track.last_frame) as u32;
+            let age_frames = (now - track.last_frame) as u32;
             let (x_mm, y_mm) = to_mm(mapping, track.fused);
-            let fresh = id as usize >= known;
-            if fresh || (x_mm - node.x_mm).hypot(y_mm - node.y_mm) > tolerance {
-                *node = MapNode {
-                    id,
-                    x_px: track.fused[0],
-                    y_px: track.fused[1],
-                    x_mm,
-                    y_mm,
-                    degree: track.degree(),
-                    seen: track.seen,
-                    age_frames: node.age_frames,
-                };
-                if fresh {
-                    delta.added_nodes.push(*node);
-                } else {
-                    delta.moved_nodes.push(*node);
+            let node = MapNode {
+                id,
+                x_px: track.fused[0],
+                y_px: track.fused[1],
+                x_mm,
+                y_mm,
+                degree: track.degree(),
+                seen: track.seen,
+                age_frames,
+            };
+            match snapshot.nodes.binary_search_by_key(&id, |n| n.id) {
+                Ok(i) => {
+                    let old = &mut snapshot.nodes[i];
+                    (old.seen, old.age_frames) = (node.seen, node.age_frames);
+                    if (x_mm - old.x_mm).hypot(y_mm - old.y_mm) > tolerance {
+                        *old = node;
+                        delta.moved_nodes.push(node);
+                    }
+                }
+                Err(i) => {
+                    snapshot.nodes.insert(i, node);
+                    delta.added_nodes.push(node);
                 }
             }
         }
-        for wall in self.main.walls.values_mut() {
+        for wall in self.main.walls.values() {
             let Some((a, b)) = wall.ids else { continue };
             let age_frames = (now - wall.last_frame) as u32;
             match snapshot.walls.binary_search_by_key(&(a, b), |w| (w.a, w.b)) {
@@ -365,7 +382,9 @@ impl BlockMap {
         }
         let changed = !(delta.added_nodes.is_empty()
             && delta.moved_nodes.is_empty()
-            && delta.added_walls.is_empty());
+            && delta.removed_nodes.is_empty()
+            && delta.added_walls.is_empty()
+            && delta.removed_walls.is_empty());
         if !changed {
             return None;
         }
@@ -408,6 +427,170 @@ impl MapSnapshot {
                 .collect(),
             edges: self.walls.iter().map(|w| Edge { a: w.a, b: w.b }).collect(),
             segments: Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calib::CalibrationConfig;
+    use crate::recipe::detection::{Edge, Node};
+
+    /// A brick-wall lattice of 30 px walls in a 640 × 480 view (every node has two walls in
+    /// its row and one up or down), nodes jittered a little from frame to frame, without the
+    /// nodes inside `hidden`, and with the extra nodes and walls `extra` names.
+    fn frame(
+        i: u64,
+        hidden: Option<[f64; 4]>,
+        extra: &[[f64; 2]],
+        extra_walls: &[(u32, u32)],
+    ) -> Detection {
+        let (cols, rows) = (20u32, 15u32);
+        let at = |r: u32, c: u32| r * cols + c;
+        let jitter = |k: u32, axis: u64| {
+            let h = (u64::from(k) * 0x9e37_79b9 + i * 0x85eb_ca6b + axis * 0xc2b2_ae35) % 1000;
+            (h as f64 / 1000.0 - 0.5) * 0.2
+        };
+        let mut nodes = Vec::new();
+        for r in 0..rows {
+            for c in 0..cols {
+                let k = at(r, c);
+                nodes.push(Node {
+                    id: k,
+                    x: 30.0 + 30.0 * f64::from(c) + jitter(k, 0),
+                    y: 30.0 + 30.0 * f64::from(r) + jitter(k, 1),
+                    degree: 0,
+                    x_mm: None,
+                    y_mm: None,
+                });
+            }
+        }
+        let mut edges = Vec::new();
+        for r in 0..rows {
+            for c in 0..cols {
+                if c > 0 {
+                    edges.push(Edge {
+                        a: at(r, c - 1),
+                        b: at(r, c),
+                    });
+                }
+                if r > 0 && (r + c) % 2 == 1 {
+                    edges.push(Edge {
+                        a: at(r - 1, c),
+                        b: at(r, c),
+                    });
+                }
+            }
+        }
+        for (j, p) in extra.iter().enumerate() {
+            let id = rows * cols + j as u32;
+            nodes.push(Node {
+                id,
+                x: p[0],
+                y: p[1],
+                degree: 0,
+                x_mm: None,
+                y_mm: None,
+            });
+        }
+        edges.extend(extra_walls.iter().map(|&(a, b)| Edge { a, b }));
+        let inside = |n: &Node| {
+            hidden.is_some_and(|[x0, y0, x1, y1]| n.x > x0 && n.x < x1 && n.y > y0 && n.y < y1)
+        };
+        let gone: std::collections::HashSet<u32> =
+            nodes.iter().filter(|n| inside(n)).map(|n| n.id).collect();
+        edges.retain(|e| !gone.contains(&e.a) && !gone.contains(&e.b));
+        nodes.retain(|n| !gone.contains(&n.id));
+        for e in &edges {
+            for id in [e.a, e.b] {
+                nodes.iter_mut().find(|n| n.id == id).unwrap().degree += 1;
+            }
+        }
+        Detection {
+            width: 640,
+            height: 480,
+            nodes,
+            edges,
+            segments: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn what_the_frames_keep_contradicting_is_removed_and_a_hidden_part_stays() {
+        let config = MapConfig {
+            min_confidence: 0.0,
+            remove_frames: 10,
+            ..MapConfig::default()
+        };
+        let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
+        let mut map = BlockMap::new(&config, mapping);
+        // A chip in the middle of a cell, taken for a node with walls to two lattice nodes,
+        // and a diagonal wall that is not there, for the first four frames.
+        let chip = [[225.0, 165.0]];
+        let chip_walls = [(300, 86), (300, 87), (45, 66)];
+        for i in 0..4 {
+            let seen = map.observe(&frame(i, None, &chip, &chip_walls));
+            assert_eq!(seen.status, MapStatus::Fused);
+        }
+        let start = map.snapshot().clone();
+        // Every node but the corner with one wall (30 px from the border: a wall end).
+        assert_eq!(start.nodes.len(), 300);
+        // The map's ids, by where the lattice has the nodes (row 4, column 6 is at 210, 150).
+        let id_at = |x: f64, y: f64| {
+            start
+                .nodes
+                .iter()
+                .find(|n| (n.x_px - x).hypot(n.y_px - y) < 1.0)
+                .unwrap()
+                .id
+        };
+        let chip_id = id_at(225.0, 165.0);
+        let (n86, n87, n45, n66) = (
+            id_at(210.0, 150.0),
+            id_at(240.0, 150.0),
+            id_at(180.0, 90.0),
+            id_at(210.0, 120.0),
+        );
+        let ids = |a: u32, b: u32| (a.min(b), a.max(b));
+        let wall_of = |a, b| start.walls.iter().any(|w| (w.a, w.b) == ids(a, b));
+        assert!(wall_of(chip_id, n86) && wall_of(chip_id, n87) && wall_of(n45, n66));
+        // Then a knife head hides a part of the block for the rest of the run.
+        let knife = Some([375.0, 105.0, 525.0, 285.0]);
+        let mut removed = Vec::new();
+        for i in 4..40 {
+            let seen = map.observe(&frame(i, knife, &[], &[]));
+            assert_eq!(seen.status, MapStatus::Fused, "frame {i}");
+            if let Some(delta) = seen.update.and_then(|u| u.delta) {
+                if !(delta.removed_nodes.is_empty() && delta.removed_walls.is_empty()) {
+                    removed.push((i, delta.removed_nodes.clone(), delta.removed_walls.clone()));
+                }
+            }
+        }
+        // Ten frames saw every neighbour of the chip but not the chip, both ends of the
+        // diagonal but not the diagonal: removed once, with the chip's walls.
+        assert_eq!(
+            removed,
+            vec![(13, vec![chip_id], {
+                let mut w = vec![ids(chip_id, n86), ids(chip_id, n87), ids(n45, n66)];
+                w.sort_unstable();
+                w
+            })]
+        );
+        let end = map.snapshot();
+        assert_eq!(end.nodes.len(), 299);
+        assert!(end.walls.iter().all(|w| w.a != chip_id && w.b != chip_id));
+        // The hidden nodes stay, aged by the 36 frames they were hidden, with their ids.
+        let hidden: Vec<&MapNode> = end
+            .nodes
+            .iter()
+            .filter(|n| n.x_px > 375.0 && n.x_px < 525.0 && n.y_px > 105.0 && n.y_px < 285.0)
+            .collect();
+        assert_eq!(hidden.len(), 5 * 6);
+        assert!(hidden.iter().all(|n| n.age_frames == 36), "{hidden:?}");
+        for n in &end.nodes {
+            let before = start.nodes.iter().find(|m| m.id == n.id).unwrap();
+            assert!((n.x_px - before.x_px).hypot(n.y_px - before.y_px) < 0.3);
         }
     }
 }
