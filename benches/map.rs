@@ -224,9 +224,14 @@ fn main() {
         truth = Some(t);
     }
     let truth = truth.expect("frames");
-    let kept = first.len() - changed.len();
+    // A node that left the map and never came back keeps no id either.
+    let at_end = ids_by_truth(map.snapshot(), &truth);
+    let kept = first
+        .iter()
+        .filter(|(t, id)| !changed.contains(*t) && at_end.get(*t) == Some(*id))
+        .count();
     println!(
-        "truth nodes {}, with an id {}, kept their id {} ({:.3} %), map id {} version {}",
+        "truth nodes {}, with an id {}, with the same id at the end {} ({:.3} %), map id {} version {}",
         truth.nodes.len(),
         first.len(),
         kept,

@@ -5,7 +5,8 @@
 //!
 //! A new version is published only when the map changed in a way the controller must know:
 //! a node or wall added or removed, or a node moved by more than the tolerance from where the
-//! last version put it. A block lying still therefore costs nothing on the line.
+//! last version put it. With the default tolerance (0.01 mm, the wire's unit) a block lying
+//! still costs a few nodes a frame: the last-N mean of some of them drifts by a unit.
 //!
 //! [`BlockMap`] makes the versions: each frame in order, with its [`Confidence`]
 //! ([`confidence`]), is either fused into the map's tracks ([`fusion`]), or flagged and left
