@@ -11,6 +11,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds="${*:-1 2 3 4 5}"
-CALIB_SEEDS="$seeds" CALIB_SIZE="${CALIB_SIZE:-1280x960}" \
-    nice cargo test --quiet --test calib_scene -- --ignored --exact table --nocapture 2>&1 |
-    grep '^|'
+size="${CALIB_SIZE:-1280x960}"
+mkdir -p "target/calib-scenes/$size"
+log="target/calib-scenes/$size/table.log"
+# The rows are the test's stdout; cargo's and the programs' messages go to the log.
+CALIB_SEEDS="$seeds" CALIB_SIZE="$size" \
+    nice cargo test --quiet --test calib_scene -- --ignored --exact table --nocapture 2>"$log" |
+    grep '^|' || { echo "calib_table: failed, see $log" >&2; exit 1; }

@@ -79,12 +79,16 @@ fn nodes_at_the_controller(recording: &Path, config: &Path) -> Vec<([f64; 2], u6
         "{}",
         String::from_utf8_lossy(&replay.stderr)
     );
-    let last = lines.last().unwrap_or_else(|| {
-        panic!(
-            "the controller received no map:\n{}",
+    // No map reaches the controller when the block map took no frame (low confidence):
+    // the table says so, the fast test's floors fail on it.
+    let Some(last) = lines.last() else {
+        eprintln!(
+            "{}: the controller received no map:\n{}",
+            recording.display(),
             String::from_utf8_lossy(&replay.stderr)
-        )
-    });
+        );
+        return Vec::new();
+    };
     let map: Value = serde_json::from_str(last).unwrap();
     map["nodes"]
         .as_array()
@@ -385,9 +389,9 @@ fn run_scene(seed: u64, size: &str, dir: &Path) -> SceneFigures {
 
 fn header() -> String {
     "| seed | size | mm/px | camera mm | tilt ° | k1 | block mm | views | reproj px | nodes \
-     matched | calibrated: RMS / worst mm (corners worst) | border nodes of degree 2: RMS / worst mm | true camera: RMS / worst mm | \
+     matched | calibrated, predicted: RMS / worst mm | calibrated, at the controller: RMS / worst mm (corners worst) | border nodes of degree 2: RMS / worst mm | true camera: RMS / worst mm | \
      homography: predicted, measured RMS / worst mm | scale: predicted, measured RMS / worst mm |\n\
-     |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+     |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         .to_string()
 }
 
@@ -395,8 +399,12 @@ fn row(f: &SceneFigures) -> String {
     let s = &f.scene;
     let g = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
     let e = |e: Error| format!("{:.3} / {:.3}", e.rms, e.worst);
+    let m = |f: &FormFigures| match f.matched {
+        0 => "no map at the controller".to_string(),
+        _ => e(f.measured),
+    };
     format!(
-        "| {} | {}x{} | {:.3} | {:.0} | {:.1} | {:.3} | {:.1} | {} | {:.3} | {}/{} | {} ({} \
+        "| {} | {}x{} | {:.3} | {:.0} | {:.1} | {:.3} | {:.1} | {} | {:.3} | {}/{} | {} | {} ({} \
          corner nodes: {:.3}) | {} ({}) | {} | {}, {} | {}, {} |",
         f.seed,
         g("width"),
@@ -410,16 +418,17 @@ fn row(f: &SceneFigures) -> String {
         f.reprojection_rms_px,
         f.camera.matched,
         f.truth_nodes,
-        e(f.camera.measured),
+        e(f.camera.predicted),
+        m(&f.camera),
         f.camera.corners,
         f.camera.corner_worst,
         e(f.camera.partial),
         f.camera.partials,
-        e(f.true_camera.measured),
+        m(&f.true_camera),
         e(f.homography.predicted),
-        e(f.homography.measured),
+        m(&f.homography),
         e(f.scale.predicted),
-        e(f.scale.measured),
+        m(&f.scale),
     )
 }
 
