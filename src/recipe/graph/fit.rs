@@ -22,6 +22,9 @@ pub struct WallLine {
     pub width: f32,
     /// Mean offset of the run's middle from the ridge centre along the normal (-uy, ux).
     pub mid_offset: f32,
+    /// Dark walls: mean offset, along the normal (-uy, ux), of the run's outer edge (the
+    /// side away from the principal point) from the ridge centre; see [`outer_edge`].
+    pub edge_offset: f32,
 }
 
 /// How walls are sampled, in pixels.
@@ -144,6 +147,7 @@ const MAX_PROFILES: usize = 16;
 pub fn fit_walls(
     gray: &image::GrayImage,
     bright: bool,
+    centre: [f32; 2],
     topo: &Topology,
     p: &FitParams,
     lines: &mut Vec<WallLine>,
@@ -201,8 +205,15 @@ pub fn fit_walls(
             s1 = mid + quarter;
         }
         let (nx, ny) = (-uy, ux);
+        // +1 when the normal points away from the principal point.
+        let outward = if (cx - centre[0]) * nx + (cy - centre[1]) * ny >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
         scratch.clear();
         let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
+        let (mut edge_sum, mut edges) = (0f32, 0u32);
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
@@ -227,6 +238,12 @@ pub fn fit_walls(
                 contrast_sum += r.height;
                 width_sum += r.right - r.left;
                 mid_sum += 0.5 * (r.left + r.right) - r.centre;
+                if !bright {
+                    if let Some(e) = outer_edge(profile, &r, outward > 0.0) {
+                        edge_sum += e - r.centre;
+                        edges += 1;
+                    }
+                }
             }
         }
         let mut result = WallLine {
@@ -239,6 +256,7 @@ pub fn fit_walls(
             support: 0.0,
             width: 0.0,
             mid_offset: 0.0,
+            edge_offset: 0.0,
         };
         if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
@@ -262,6 +280,11 @@ pub fn fit_walls(
                     support: scratch.len() as f32 / count as f32,
                     width: width_sum / scratch.len() as f32,
                     mid_offset: mid_sum / scratch.len() as f32,
+                    edge_offset: if edges > 0 {
+                        edge_sum / edges as f32
+                    } else {
+                        0.0
+                    },
                 };
             }
         }
@@ -410,6 +433,121 @@ pub fn ridge_run(profile: &[f32], min_contrast: f32, max_seam: usize) -> Option<
         left,
         right,
     })
+}
+
+/// Where the outer flank of a ridge run falls, in samples from the profile's start: where
+/// the profile, going outward from the highest sample near the run's outer end, crosses
+/// halfway down to its low on that side (`outward_up`: outward is toward higher indices).
+/// For a blurred step that is the step itself, whatever the blur; for a thin line it lies
+/// the blurred line's half width outside the line's centre. `None` when the profile does
+/// not fall on the outer side.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::{outer_edge, ridge_run};
+/// // A band from sample 1.5 to a sharp outer edge at 5.5 (dark walls, inverted: high).
+/// let p = [0.0, 0.0, 60.0, 60.0, 60.0, 60.0, 0.0, 0.0];
+/// let r = ridge_run(&p, 12.0, 2).unwrap();
+/// assert_eq!(outer_edge(&p, &r, true), Some(5.5));
+/// assert_eq!(outer_edge(&p, &r, false), Some(1.5));
+/// ```
+pub fn outer_edge(profile: &[f32], run: &Ridge, outward_up: bool) -> Option<f32> {
+    let n = profile.len();
+    // In outward-up coordinates: sample k of the view is profile[at(k)].
+    let at = |k: usize| if outward_up { k } else { n - 1 - k };
+    let q = |k: usize| profile[at(k)];
+    let end = if outward_up {
+        run.right
+    } else {
+        (n - 1) as f32 - run.left
+    };
+    // The highest sample within a pixel inside the run's outer end starts the fall.
+    let last = (end.floor() as usize).min(n - 1);
+    let first = (end - 1.5).ceil().max(0.0) as usize;
+    let mut start = first.min(last);
+    for k in first..=last {
+        if q(k) > q(start) {
+            start = k;
+        }
+    }
+    let low = (start + 1..n).map(q).fold(f32::INFINITY, f32::min);
+    if low >= q(start) {
+        return None;
+    }
+    let half = 0.5 * (q(start) + low);
+    let mut k = start;
+    while q(k + 1) > half {
+        k += 1;
+    }
+    let e = k as f32 + (q(k) - half) / (q(k) - q(k + 1)).max(1e-6);
+    Some(if outward_up { e } else { (n - 1) as f32 - e })
+}
+
+/// Puts each accepted dark wall (`keep`) on its top edge, from the outer edge of its run;
+/// returns the run's outer edge beyond the line's centre that the frame's central walls
+/// show (0 when there are too few of them, and nothing moves).
+///
+/// On a light table the cut edge of a foil is the darkest thing across a wall, and the band
+/// of inner face that a tall block shows beside it lies on the side toward the principal
+/// point (see [`super::ridge::add_outward_step`]); the band joins the ridge and pulls its
+/// centre inward, growing with the wall's distance from that point, while the run's outer
+/// edge stays at the top edge's centre plus the blurred edge's half width. That half width
+/// is measured on the walls passing close to the centre, where there is no band and the
+/// ridge's centre is the top edge's; every other wall is placed that far inside its outer
+/// edge. The principal point is taken at the frame centre.
+pub fn place_on_top_edges(
+    lines: &mut [WallLine],
+    keep: &[bool],
+    centre: [f32; 2],
+    reach: f32,
+) -> f32 {
+    /// Walls whose line passes within this share of the half diagonal of the centre have no
+    /// band to speak of.
+    const CENTRAL: f32 = 0.06;
+    /// Offsets are counted in steps of 1/16 px up to 16 px, so the median needs no buffer.
+    const STEPS: usize = 256;
+    /// Walls that rise more than this many grey levels above their surroundings (median)
+    /// are walls of 2 px and more, drawn on a backlit panel or lit from above, not a foil
+    /// against the panel: their outer edges follow the walls' own width.
+    const FAINT: f32 = 80.0;
+    let outward = |l: &WallLine| (l.cx - centre[0]) * -l.uy + (l.cy - centre[1]) * l.ux;
+    let central = CENTRAL * reach;
+    let mut contrasts = [0u32; STEPS];
+    for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
+        contrasts[(l.contrast as usize).min(STEPS - 1)] += 1;
+    }
+    let walls: u32 = contrasts.iter().sum();
+    let faint: u32 = contrasts[..FAINT as usize].iter().sum();
+    if 2 * faint < walls {
+        return 0.0;
+    }
+    let mut counts = [0u32; STEPS];
+    for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
+        let g = outward(l);
+        if g.abs() < central {
+            let out = l.edge_offset * g.signum();
+            counts[((out * 16.0).max(0.0) as usize).min(STEPS - 1)] += 1;
+        }
+    }
+    let total: u32 = counts.iter().sum();
+    if total < 10 {
+        return 0.0;
+    }
+    let (mut seen, mut step) = (0u32, 0usize);
+    while 2 * (seen + counts[step]) < total {
+        seen += counts[step];
+        step += 1;
+    }
+    let half_width = (step as f32 + 0.5) / 16.0;
+    for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
+        let g = outward(l);
+        if g.abs() < central || l.edge_offset == 0.0 {
+            continue;
+        }
+        let shift = l.edge_offset - half_width * g.signum();
+        l.cx += shift * -l.uy;
+        l.cy += shift * l.ux;
+    }
+    half_width
 }
 
 /// Moves the lines of the accepted walls (`keep`) off the band of inner face that a tall
@@ -595,6 +733,7 @@ mod tests {
             support: 1.0,
             width: 2.0,
             mid_offset: 0.0,
+            edge_offset: 0.0,
         };
         let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
         let mut out = Vec::new();

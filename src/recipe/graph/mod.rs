@@ -105,6 +105,10 @@ impl GraphParams {
     }
 }
 
+/// Otsu level of the dark ridge response below which the walls are faint foils against a
+/// bright panel (the 3D light-table frames: 14-25; drawn backlit walls of 2-3 px: 43-61).
+const FAINT_WALLS: u8 = 35;
+
 /// The `graph` recipe with its scratch buffers, reused from frame to frame.
 pub struct GraphDetector {
     params: GraphParams,
@@ -248,6 +252,12 @@ impl GraphDetector {
         let bright = ridge::walls_are_bright(&self.smoothed, w, h, d, &mut self.vote_rows);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
+        // Faint dark walls (foils on a light table, whose Otsu split of the ridge response
+        // lies far below that of drawn or thick walls) get the top edges of their bands too.
+        if !bright && ridge::otsu_nonzero(&self.response) < FAINT_WALLS {
+            let centre = [0.5 * (w as f32 - 1.0), 0.5 * (h as f32 - 1.0)];
+            ridge::add_outward_step(&self.smoothed, w, h, d, centre, &mut self.response);
+        }
         // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
         let noise = ridge::noise_sigma(&self.smoothed, w, h);
         let floor = p.min_contrast.max(p.noise_factor * noise).min(255.0) as u8;
@@ -309,9 +319,14 @@ impl GraphDetector {
             // it scales with the walls.
             max_seam: ((0.8 * thickness) as usize).max(2),
         };
+        let centre = [
+            0.5 * (gray.width() as f32 - 1.0),
+            0.5 * (gray.height() as f32 - 1.0),
+        ];
         fit::fit_walls(
             gray,
             bright,
+            centre,
             &self.topo,
             &fit_params,
             &mut self.lines,
@@ -325,12 +340,12 @@ impl GraphDetector {
                 .zip(&self.topo.walls)
                 .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
         );
-        let centre = [
-            0.5 * (gray.width() as f32 - 1.0),
-            0.5 * (gray.height() as f32 - 1.0),
-        ];
         let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
-        fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach);
+        // Faint dark foils on a light table are placed by their outer edges; any other walls
+        // by the band that their widths show, if any.
+        if fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach) == 0.0 && !bright {
+            fit::place_on_top_edges(&mut self.lines, &self.keep, centre, reach);
+        }
         fit::place_nodes(
             &self.topo,
             &self.lines,

@@ -126,6 +126,78 @@ pub fn ridge_response(
     }
 }
 
+/// Adds the outward step of dark walls to `out` (the larger of the two is kept): for each
+/// pixel, the largest over four directions of `v(p + d·u) - v(p)`, clamped at zero, where `u`
+/// points away from `centre` (the principal point) along that direction.
+///
+/// A tall block seen from above shows, beside each top edge, the band of inner face between
+/// it and the bottom edge, on the side toward the principal point. On a light table that band
+/// mirrors the panel a little darker, so a wall wider than `2d` is no ridge: both of its sides
+/// are not brighter. Its top edge is still where the frame turns bright going outward, and
+/// only there (the bottom edge turns bright going inward), so the one-sided test finds the
+/// top edges of bands of any width and leaves their bottom edges alone. Near the centre,
+/// where there is no band, a thin dark line is brighter outward too, and gives the same
+/// response as the ridge test. Pixels closer than `d` to the border are left as they are.
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::ridge::add_outward_step;
+/// // A band (grey 150) on a panel (230), right of the centre: its outer side steps up.
+/// let img = gray_image!(
+///     230, 230, 150, 150, 150, 230, 230, 230;
+///     230, 230, 150, 150, 150, 230, 230, 230;
+///     230, 230, 150, 150, 150, 230, 230, 230);
+/// let mut out = vec![0u8; 24];
+/// add_outward_step(img.as_raw(), 8, 3, 1, [0.0, 1.0], &mut out);
+/// assert_eq!(out[8 + 4], 80); // the band's outer column
+/// assert_eq!(out[8 + 2], 0); // its inner column: the step goes the other way
+/// ```
+pub fn add_outward_step(
+    src: &[u8],
+    width: usize,
+    height: usize,
+    d: usize,
+    centre: [f32; 2],
+    out: &mut [u8],
+) {
+    if width <= 2 * d || height <= 2 * d {
+        return;
+    }
+    let (cx, cy) = (centre[0], centre[1]);
+    let di = d as isize;
+    let wi = width as isize;
+    for y in d..height - d {
+        let ry = y as f32 - cy;
+        // Offsets to the outward neighbour along each direction: horizontal, vertical, and
+        // the two diagonals; the sign of each flips where the row crosses the line through
+        // the centre perpendicular to it.
+        let vertical = if ry < 0.0 { -di * wi } else { di * wi };
+        let row = y * width;
+        let dst = &mut out[row..row + width];
+        for (x, o) in dst.iter_mut().enumerate().take(width - d).skip(d) {
+            let rx = x as f32 - cx;
+            let horizontal = if rx < 0.0 { -di } else { di };
+            let falling = if rx + ry < 0.0 {
+                -di * (wi + 1)
+            } else {
+                di * (wi + 1)
+            };
+            let rising = if rx - ry < 0.0 {
+                -di * (1 - wi)
+            } else {
+                di * (1 - wi)
+            };
+            let i = (row + x) as isize;
+            let c = src[i as usize];
+            let mut best = *o;
+            for step in [horizontal, vertical, falling, rising] {
+                best = best.max(src[(i + step) as usize].saturating_sub(c));
+            }
+            *o = best;
+        }
+    }
+}
+
 /// Decides the polarity: `true` when walls are brighter than their surroundings. Votes with
 /// the strong tail of the ridge response of both polarities on every eighth row: cell
 /// interiors are wide plateaus and give no response in either polarity, walls give a strong one
