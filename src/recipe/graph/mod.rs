@@ -6,11 +6,13 @@
 //!    and ignores the wide wall faces and the faint bottom-edge lattice of a tall block);
 //!    [`border`] extends the response into the band along the frame's edges, [`level`]
 //!    raises dim regions toward the frame's typical wall strength before the threshold;
+//!    faint dark walls (foils on a light table) also get the outward step response that
+//!    finds the top edges of the bands of inner face ([`ridge::add_outward_step`]);
 //! 2. [`thin`]: hole filling, speck removal; then Guo–Hall thinning
 //!    ([`crate::recipe::vision::thinning`]), all on bit-packed rows;
 //! 3. [`skel`]: skeleton graph with junction clusters, spur pruning, corner splitting;
-//! 4. [`fit`]: each wall fitted as a line on the grey-level ridge, each node at the
-//!    least-squares intersection of its walls.
+//! 4. [`fit`]: each wall fitted as a line on the grey-level ridge (on a light table moved
+//!    onto its top edge), each node at the least-squares intersection of its walls.
 //!
 //! When the walls found say that the cells are much smaller or larger than the configured
 //! ridge distance suits, the frame is detected once more with a distance that does.
