@@ -309,3 +309,77 @@ fn parallax_truth_is_on_the_top_edges_not_the_bottom_copy() {
         "top nodes {top:.0}, bottom-copy nodes {bottom:.0}"
     );
 }
+
+#[test]
+fn a_still_sequence_is_one_block_under_new_noise_and_the_gantry_hides_a_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args([
+            "synth",
+            "--preset",
+            "small_cells",
+            "--seed",
+            "7",
+            "--count",
+            "3",
+        ])
+        .args(["--still", "--gantry", "0.3", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let frame = |k: u32| {
+        let stem = dir.path().join(format!("small_cells_7_frame{k}"));
+        let image = image::open(stem.with_extension("png")).unwrap().to_luma8();
+        let truth: Truth = serde_json::from_str(
+            &std::fs::read_to_string(stem.with_extension("truth.json")).unwrap(),
+        )
+        .unwrap();
+        (image, truth)
+    };
+    let (first, first_truth) = frame(0);
+    let (middle, middle_truth) = frame(1);
+    let (last, _) = frame(2);
+    // One block: the same truth in every frame, but each frame its own sensor noise.
+    assert_eq!(first_truth.nodes, middle_truth.nodes);
+    assert_ne!(first.as_raw(), last.as_raw());
+    // Midway the gantry covers the view's centre: a flat band where the first frame has walls.
+    let spread = |img: &GrayImage, x0: u32| {
+        let column: Vec<f64> = (0..img.height())
+            .map(|y| f64::from(img.get_pixel(x0, y)[0]))
+            .collect();
+        let mean = column.iter().sum::<f64>() / column.len() as f64;
+        (column.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / column.len() as f64).sqrt()
+    };
+    let centre = first.width() / 2;
+    assert!(
+        spread(&middle, centre) < 0.5 * spread(&first, centre),
+        "gantry {:.1} vs open {:.1}",
+        spread(&middle, centre),
+        spread(&first, centre)
+    );
+}
+
+#[test]
+fn a_still_sequence_refuses_the_3d_presets_and_a_gantry_wider_than_the_view() {
+    for args in [
+        &["--preset", "3d_table", "--still"][..],
+        &["--preset", "paper", "--still", "--gantry", "1.5"][..],
+        &["--preset", "paper", "--still", "--gantry", "NaN"][..],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+            .arg("synth")
+            .args(args)
+            .args(["--out", "/nonexistent/never-made"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains("--still") || err.contains("--gantry"), "{err}");
+    }
+}

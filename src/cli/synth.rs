@@ -23,9 +23,19 @@ pub struct Args {
     /// the truth in the table board's millimetres and the true camera.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["count", "recording"])]
     pub scene: Option<PathBuf>,
-    /// How many frames, with seeds `seed`, `seed + 1`, ...
+    /// How many frames, with seeds `seed`, `seed + 1`, ... (with `--still`, frames of block
+    /// `seed`).
     #[arg(long, default_value_t = 1)]
     pub count: u32,
+    /// Frames of one block lying still on the table, each with its own sensor noise: what a
+    /// camera over a block being cut sees, and what the block map fuses.
+    #[arg(long, conflicts_with = "scene")]
+    pub still: bool,
+    /// With `--still`: a gantry hiding this fraction of the view's width crosses it once over
+    /// the frames (entering after the first frame, gone by the last), so the map keeps the
+    /// nodes it hides.
+    #[arg(long, value_name = "FRACTION", requires = "still")]
+    pub gantry: Option<f64>,
     /// Write a recording in this camera pixel format (GREY, YUYV, MJPEG) instead of PNG
     /// files: the frames as a camera would deliver them at 30 frames/s, each with its truth.
     #[arg(long, value_name = "FORMAT")]
@@ -99,6 +109,26 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.count == 0 {
         return Err(crate::input_error("--count: must be at least 1"));
     }
+    if args.still && three_d {
+        return Err(crate::input_error(format!(
+            "--still: only the drawn presets ({}) make still sequences",
+            PRESETS.join(", ")
+        )));
+    }
+    if let Some(fraction) = args.gantry {
+        if !(0.0..=0.9).contains(&fraction) {
+            return Err(crate::input_error(format!(
+                "--gantry {fraction}: a fraction of the view's width from 0 to 0.9"
+            )));
+        }
+    }
+    let mut still = match args.still {
+        true => Some((
+            crate::tools::synth::sequence::Block::new(&preset, args.seed)?,
+            (0, 0),
+        )),
+        false => None,
+    };
     std::fs::create_dir_all(&out).map_err(|e| {
         crate::input_error(format!("{}: cannot create directory: {e}", out.display()))
     })?;
@@ -116,12 +146,19 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
     };
     for k in 0..u64::from(args.count) {
-        let seed = args
-            .seed
-            .checked_add(k)
-            .ok_or_else(|| crate::input_error(format!("--seed: {} + {k} overflows", args.seed)))?;
+        // A still sequence is one block: every frame is of seed `--seed`.
+        let seed = match still {
+            Some(_) => args.seed,
+            None => args.seed.checked_add(k).ok_or_else(|| {
+                crate::input_error(format!("--seed: {} + {k} overflows", args.seed))
+            })?,
+        };
         let started = std::time::Instant::now();
-        let (image, truth) = if three_d {
+        let (image, truth) = if let Some((block, size)) = still.as_mut() {
+            let frame = block.render(&still_scene(k, args.count, args.gantry, *size))?;
+            *size = (frame.0.width(), frame.0.height());
+            frame
+        } else if three_d {
             scene3d::render(&preset, seed, size)?
         } else {
             crate::tools::synth::render(&preset, seed)?
@@ -146,7 +183,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             );
             continue;
         }
-        let stem = format!("{}_{seed}", preset);
+        let stem = match still {
+            Some(_) => format!("{preset}_{seed}_frame{k}"),
+            None => format!("{preset}_{seed}"),
+        };
         let png = out.join(format!("{stem}.png"));
         image
             .save(&png)
@@ -166,6 +206,23 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         writer.finish()?;
     }
     Ok(())
+}
+
+/// Frame `k` of `count` of a still block, under a gantry crossing the view if asked; the
+/// first frame is always clear, and gives the view's `size` for the rest.
+fn still_scene(
+    k: u64,
+    count: u32,
+    gantry: Option<f64>,
+    (width, height): (u32, u32),
+) -> crate::tools::synth::sequence::Scene {
+    use crate::tools::synth::sequence::{noisy, occluder_sweep};
+    match gantry {
+        Some(fraction) if fraction > 0.0 && k > 0 => {
+            occluder_sweep(k, u64::from(count), width, height, fraction)
+        }
+        _ => noisy(k),
+    }
 }
 
 /// `WxH` as two numbers; the renderer checks their range.
