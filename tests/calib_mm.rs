@@ -96,6 +96,34 @@ fn a_calibration_for_another_image_size_is_refused() {
 }
 
 #[test]
+fn replay_refuses_a_calibration_for_another_size_before_the_first_frame() {
+    // The bundled recording is 1280x960; the calibration says 200x150.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, CAMERA_CONFIG).unwrap();
+    let json = dir.path().join("results.jsonl");
+    let out = Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args(["replay", "--config"])
+        .arg(&cfg)
+        .arg("--json")
+        .arg(&json)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/recordings/paper-mjpeg"
+        ))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("200x150") && stderr.contains("1280x960") && stderr.contains("paper-mjpeg"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(!json.exists(), "a result was written");
+}
+
+#[test]
 fn non_finite_numbers_in_the_calibration_are_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
     for (from, to, says) in [

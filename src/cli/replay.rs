@@ -44,6 +44,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         },
     )?;
     let mapping = config.mapping()?;
+    // As `run` does for the camera: a calibration for another image size would map every node
+    // wrongly, so refuse it before the first frame.
+    if let Some((width, height)) = source.recorded_size() {
+        mapping
+            .current()
+            .check_image_size(width, height)
+            .map_err(|e| crate::input_error(format!("{}: {e}", args.source.display())))?;
+    }
     let sinks = crate::daemon::sinks_from_config(&config, &mapping)?;
     crate::daemon::serve(&config, &mapping, Box::new(source), sinks, notifier, stop)?;
     Ok(())

@@ -317,6 +317,14 @@ fn is_image_file(path: &Path) -> bool {
 }
 
 impl Replay {
+    /// The frame size of a recording, from its index (image files give theirs only when read).
+    pub fn recorded_size(&self) -> Option<(u32, u32)> {
+        self.items.iter().find_map(|item| match item {
+            Item::Recorded(entry) => Some((entry.width, entry.height)),
+            Item::Image(_) => None,
+        })
+    }
+
     /// Opens `path`: a recording directory (it has an `index.tsv`), a directory of images, or
     /// one image file. Errors name the path, and for recordings the index line.
     pub fn open(path: &Path, options: ReplayOptions) -> anyhow::Result<Replay> {
