@@ -256,3 +256,21 @@ fn the_live_loop_stops_when_it_has_enough() {
         honeycombd::source::Next::Frame(_)
     ));
 }
+
+#[test]
+fn a_missing_camera_is_a_one_line_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .args([
+            "calibrate",
+            "--board",
+            "chessboard:9x6:30",
+            "--device",
+            "/nonexistent/video9",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("/nonexistent/video9"), "{stderr}");
+}

@@ -37,13 +37,20 @@ pub fn capture(args: &Args, device: &Path, board: BoardSpec) -> anyhow::Result<V
         board.cols,
         board.rows
     );
-    collect(
+    let kept = collect(
         &mut source,
         board,
         args.views as usize,
         &stop,
         |line: &str| eprintln!("{line}"),
-    )
+    )?;
+    let why = if stop.load(Ordering::Relaxed) {
+        "stopped"
+    } else {
+        "enough views"
+    };
+    eprintln!("calibrate: {why}; solving with {} views", kept.len());
+    Ok(kept)
 }
 
 /// Takes frames from `source` until the [`Chooser`] has enough views, the source ends or
@@ -143,6 +150,10 @@ impl Chooser {
                 dims.1
             )));
         }
+        if is_noise(&gray) {
+            self.last = None;
+            return Ok(None);
+        }
         let table = self.kept.is_empty();
         let grid = crate::calib::corners::find_grid(&gray);
         let grid = match judge(grid, self.board, table) {
@@ -202,6 +213,26 @@ impl Chooser {
     }
 }
 
+/// Whether a frame is noise rather than a picture (a capture device without signal shows
+/// that): neighbouring pixels differ by more than this many grey levels on average, where a
+/// board seen through a lens, sensor noise and all, differs by a few. Corner finding on
+/// noise costs many times what it costs on a picture, for nothing.
+const NOISE_MEAN_STEP: f64 = 30.0;
+
+fn is_noise(gray: &GrayImage) -> bool {
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    let raw = gray.as_raw();
+    let (mut sum, mut n) = (0u64, 0u64);
+    // Every fourth row is plenty to tell.
+    for row in raw.chunks_exact(w.max(1)).take(h).step_by(4) {
+        for pair in row.windows(2) {
+            sum += u64::from(pair[0].abs_diff(pair[1]));
+            n += 1;
+        }
+    }
+    n > 0 && sum as f64 / n as f64 > NOISE_MEAN_STEP
+}
+
 /// The [`Look`] of a grid in a `width` × `height` image.
 fn look(grid: &FoundGrid, (width, height): (u32, u32)) -> Look {
     let (w, h) = (f64::from(width), f64::from(height));
@@ -249,4 +280,26 @@ fn distance(a: &Look, b: &Look) -> f64 {
         .map(|(x, y)| (x - y) * (x - y))
         .sum::<f64>()
         .sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_told_from_a_picture() {
+        // A hash of the position: neighbours differ by ~85 grey levels on average.
+        let noise = GrayImage::from_fn(64, 32, |x, y| {
+            let h = (x.wrapping_mul(2_654_435_761) ^ y.wrapping_mul(40_503))
+                .wrapping_mul(2_246_822_519);
+            image::Luma([(h >> 24) as u8])
+        });
+        assert!(is_noise(&noise));
+        // Squares of 8 pixels with a little noise of their own.
+        let board = GrayImage::from_fn(64, 32, |x, y| {
+            let v = if (x / 8 + y / 8) % 2 == 0 { 30 } else { 220 };
+            image::Luma([v + ((x * 7 + y * 3) % 5) as u8])
+        });
+        assert!(!is_noise(&board));
+    }
 }

@@ -4,6 +4,10 @@
 //!   V4L2 buffers, one after the other, for `v4l2-ctl --stream-from` on vivid's output device;
 //! * `vmhelper crop WIDTH HEIGHT IN.png OUT.png` writes the centre of an 8-bit grey PNG: the
 //!   VM emulates the CPU, so the live scenario works on a part of the synthetic frame;
+//! * `vmhelper board OUT.png FX RX RY RZ U V Z` draws a 9x6 chessboard (30 mm squares) on a
+//!   640x480 grey frame as a pinhole camera of focal length FX sees it turned by the
+//!   Rodrigues rotation (RX, RY, RZ) (radians), its centre at pixel (U, V) and Z mm away, for
+//!   `calibrate --device`;
 //! * `vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]` checks that every
 //!   detection in RUN (the daemon's JSON lines) has the same nodes as one of the detections in
 //!   REF (`honeycombd detect` on the frames that were looped): same count, each node within
@@ -24,7 +28,8 @@ fn main() -> ExitCode {
         Some("raw") => raw(&args[1..]),
         Some("crop") => crop(&args[1..]),
         Some("match") => match_nodes(&args[1..]),
-        _ => Err("usage: vmhelper raw GREY|YUYV OUT IN.png... | vmhelper crop W H IN.png OUT.png | vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]".into()),
+        Some("board") => board(&args[1..]),
+        _ => Err("usage: vmhelper raw GREY|YUYV OUT IN.png... | vmhelper crop W H IN.png OUT.png | vmhelper board OUT.png FX RX RY RZ U V Z | vmhelper match REF RUN [--tol PX] [--min-frames N] [--min-distinct N]".into()),
     };
     match result {
         Ok(line) => {
@@ -107,6 +112,13 @@ fn crop(args: &[String]) -> Result<String, String> {
             grey[start..start + width as usize].iter().copied()
         })
         .collect();
+    write_grey_png(output, width, height, &part)?;
+    Ok(format!(
+        "{output}: {width}x{height} from ({left}, {top}) of {input}"
+    ))
+}
+
+fn write_grey_png(output: &str, width: u32, height: u32, grey: &[u8]) -> Result<(), String> {
     let file =
         std::fs::File::create(output).map_err(|e| format!("{output}: cannot create: {e}"))?;
     let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
@@ -114,10 +126,95 @@ fn crop(args: &[String]) -> Result<String, String> {
     encoder.set_depth(png::BitDepth::Eight);
     encoder
         .write_header()
-        .and_then(|mut writer| writer.write_image_data(&part))
-        .map_err(|e| format!("{output}: cannot write: {e}"))?;
+        .and_then(|mut writer| writer.write_image_data(grey))
+        .map_err(|e| format!("{output}: cannot write: {e}"))
+}
+
+fn board(args: &[String]) -> Result<String, String> {
+    const USAGE: &str = "usage: vmhelper board OUT.png FX RX RY RZ U V Z";
+    let [output, numbers @ ..] = args else {
+        return Err(USAGE.into());
+    };
+    let v: Vec<f64> = numbers
+        .iter()
+        .map(|n| n.parse().map_err(|e| format!("{n}: {e}")))
+        .collect::<Result<_, String>>()?;
+    let [fx, rx, ry, rz, u0, v0, z0] = v[..] else {
+        return Err(USAGE.into());
+    };
+    // Rodrigues: R = I cos θ + (1 − cos θ) k kᵀ + sin θ [k]×.
+    let theta = (rx * rx + ry * ry + rz * rz).sqrt();
+    let k = if theta > 0.0 {
+        [rx / theta, ry / theta, rz / theta]
+    } else {
+        [1.0, 0.0, 0.0]
+    };
+    let (c, s) = (theta.cos(), theta.sin());
+    let cross = [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]];
+    let mut r = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            let eye = if i == j { c } else { 0.0 };
+            r[i][j] = eye + (1.0 - c) * k[i] * k[j] + s * cross[i][j];
+        }
+    }
+    let (width, height, square, cols, rows) = (640u32, 480u32, 30.0, 9.0, 6.0);
+    let (cx, cy) = (f64::from(width - 1) / 2.0, f64::from(height - 1) / 2.0);
+    // t puts the board's centre (between its inner corners) on the ray through (U, V) at Z.
+    let middle = [
+        (cols - 1.0) * square / 2.0,
+        (rows - 1.0) * square / 2.0,
+        0.0,
+    ];
+    let ray = [(u0 - cx) / fx * z0, (v0 - cy) / fx * z0, z0];
+    let t: Vec<f64> = (0..3)
+        .map(|i| ray[i] - (0..3).map(|j| r[i][j] * middle[j]).sum::<f64>())
+        .collect();
+    // The camera centre in the board frame, −Rᵀt.
+    let centre: Vec<f64> = (0..3)
+        .map(|j| -(0..3).map(|i| r[i][j] * t[i]).sum::<f64>())
+        .collect();
+    let shade = |u: f64, v: f64| -> f64 {
+        let ray = [(u - cx) / fx, (v - cy) / fx, 1.0];
+        let d: Vec<f64> = (0..3)
+            .map(|j| (0..3).map(|i| r[i][j] * ray[i]).sum::<f64>())
+            .collect();
+        let along = -centre[2] / d[2];
+        if !(along.is_finite() && along > 0.0) {
+            return 100.0;
+        }
+        let (bx, by) = (centre[0] + along * d[0], centre[1] + along * d[1]);
+        let (qx, qy) = (bx / square, by / square);
+        // Squares from −1 to cols (rows) around the inner corners, a white margin of half a
+        // square, then the table.
+        if qx < -1.5 || qy < -1.5 || qx > cols + 0.5 || qy > rows + 0.5 {
+            100.0
+        } else if qx < -1.0 || qy < -1.0 || qx > cols || qy > rows {
+            220.0
+        } else if (qx.floor() + qy.floor()) as i64 % 2 == 0 {
+            30.0
+        } else {
+            220.0
+        }
+    };
+    let n = 3;
+    let grey: Vec<u8> = (0..height)
+        .flat_map(|y| (0..width).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let mut sum = 0.0;
+            for a in 0..n {
+                for b in 0..n {
+                    let du = (f64::from(a) + 0.5) / f64::from(n) - 0.5;
+                    let dv = (f64::from(b) + 0.5) / f64::from(n) - 0.5;
+                    sum += shade(f64::from(x) + du, f64::from(y) + dv);
+                }
+            }
+            (sum / f64::from(n * n)).round() as u8
+        })
+        .collect();
+    write_grey_png(output, width, height, &grey)?;
     Ok(format!(
-        "{output}: {width}x{height} from ({left}, {top}) of {input}"
+        "{output}: 9x6 board turned ({rx}, {ry}, {rz}), centre at ({u0}, {v0}), {z0} mm away"
     ))
 }
 
