@@ -111,11 +111,19 @@ impl Drop for Server {
 }
 
 fn lower_priority() {
-    // SAFETY: gettid and setpriority take no pointers; on Linux PRIO_PROCESS with a thread id
-    // sets that one thread's niceness.
+    // SCHED_IDLE: a client thread runs only on CPU the pipeline leaves idle, so encoding
+    // pictures cannot take time from detection even when both cores are busy (a niceness of
+    // NICENESS still took ~10 % of a core from it: 1–2 % of frames dropped at 60 frames/s
+    // of 1080p on two cores with clients attached). Where the policy is refused (a seccomp
+    // filter), the niceness is the fallback.
+    // SAFETY: the param is a valid pointer for the call; gettid and setpriority take no
+    // pointers; on Linux pid 0 / PRIO_PROCESS with a thread id act on this one thread.
     unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        libc::setpriority(libc::PRIO_PROCESS as _, tid, NICENESS);
+        let param = libc::sched_param { sched_priority: 0 };
+        if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) != 0 {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS as _, tid, NICENESS);
+        }
     }
 }
 
