@@ -64,6 +64,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         let started = std::time::Instant::now();
         let written = scene::write(dir, args.seed, size)?;
+        let mut block = crate::source::recording::Writer::create(&dir.join("block"))?;
+        for (k, (image, truth)) in (0..).zip(&written.block_frames) {
+            record(&mut block, PixelFormat::Grey, k, image, truth)?;
+        }
+        block.finish()?;
         let s = &written.scene;
         println!(
             "{}: scene {}: {}x{}, {:.3} mm/px, camera {:.0} mm up, tilt {:.1}°, k1 {:.3}, \
@@ -165,21 +170,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         };
         let render_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some((format, writer)) = recording.as_mut() {
-            let frame = RawFrame {
-                seq: k,
-                timestamp_us: k * FRAME_INTERVAL_US,
-                format: *format,
-                width: image.width(),
-                height: image.height(),
-                data: crate::source::frame::encode(&image, *format),
-            };
-            writer.write(&frame, Some(&truth))?;
+            let bytes = record(writer, *format, k, &image, &truth)?;
             println!(
                 "{}: frame {k} ({} seed {seed}): {} nodes, {} bytes",
                 out.display(),
                 preset,
                 truth.nodes.len(),
-                frame.data.len()
+                bytes
             );
             continue;
         }
@@ -206,6 +203,27 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         writer.finish()?;
     }
     Ok(())
+}
+
+/// Appends `image` to `writer` as frame `k` of a camera delivering `format` at 30 frames/s,
+/// with its truth; returns the frame's size in bytes.
+fn record(
+    writer: &mut crate::source::recording::Writer,
+    format: PixelFormat,
+    k: u64,
+    image: &image::GrayImage,
+    truth: &crate::tools::truth::Truth,
+) -> anyhow::Result<usize> {
+    let frame = RawFrame {
+        seq: k,
+        timestamp_us: k * FRAME_INTERVAL_US,
+        format,
+        width: image.width(),
+        height: image.height(),
+        data: crate::source::frame::encode(image, format),
+    };
+    writer.write(&frame, Some(truth))?;
+    Ok(frame.data.len())
 }
 
 /// Frame `k` of `count` of a still block, under a gantry crossing the view if asked; the

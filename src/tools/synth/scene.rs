@@ -15,7 +15,6 @@ use super::rng::Rng;
 use super::scene3d::{self, View};
 use crate::calib::model::{mul_transposed, rodrigues_to_matrix, Camera, Pose};
 use crate::calib::{CalibrationConfig, Mapping};
-use crate::source::frame::{encode, PixelFormat, RawFrame};
 use serde::Serialize;
 use std::path::Path;
 
@@ -199,17 +198,21 @@ fn monotonic_to_the_corners(camera: &Camera) -> bool {
     })
 }
 
-/// What [`write`] wrote, for the command's summary line.
+/// What [`write`] wrote, for the command's summary line, and the block frames with their
+/// truth, for the caller to record into `block/` as camera frames (recordings are the
+/// source layer's, which this module does not reach into).
 #[derive(Debug, Clone)]
 pub struct Written {
     pub scene: Scene,
     pub nodes: usize,
+    pub block_frames: Vec<(image::GrayImage, crate::tools::truth::Truth)>,
 }
 
 /// Writes the scene of `seed` into `dir`: `views/view_NN.png` (the board views), `table.png`
-/// (the board on the table), `block/` (a GREY recording of [`BLOCK_FRAMES`] frames of the
-/// block, each with its truth), `truth.json` (the scene's parameters and the top-face nodes
-/// in pixels and table-board millimetres) and `camera.toml` (the true `[calibration]`).
+/// (the board on the table), `truth.json` (the scene's parameters and the top-face nodes
+/// in pixels and table-board millimetres) and `camera.toml` (the true `[calibration]`); it
+/// returns the [`BLOCK_FRAMES`] frames of the block, which `synth --scene` records into
+/// `block/` as GREY frames.
 pub fn write(dir: &Path, seed: u64, size: [u32; 2]) -> anyhow::Result<Written> {
     let scene = Scene::draw(seed, size)?;
     let views_dir = dir.join("views");
@@ -238,24 +241,10 @@ pub fn write(dir: &Path, seed: u64, size: [u32; 2]) -> anyhow::Result<Written> {
         camera: scene.camera,
         pose: scene.table,
     };
-    let mut recording = crate::source::recording::Writer::create(&dir.join("block"))?;
-    let mut first_truth = None;
-    for frame in 0..BLOCK_FRAMES {
-        let (image, truth) =
-            scene3d::render_block(BLOCK_PRESET, seed, &view, scene.block_height_mm, frame)?;
-        let raw = RawFrame {
-            seq: frame,
-            timestamp_us: frame * 33_333,
-            format: PixelFormat::Grey,
-            width: image.width(),
-            height: image.height(),
-            data: encode(&image, PixelFormat::Grey),
-        };
-        recording.write(&raw, Some(&truth))?;
-        first_truth.get_or_insert(truth);
-    }
-    recording.finish()?;
-    let truth = first_truth.expect("at least one block frame");
+    let block_frames = (0..BLOCK_FRAMES)
+        .map(|frame| scene3d::render_block(BLOCK_PRESET, seed, &view, scene.block_height_mm, frame))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let truth = &block_frames[0].1;
     let nodes_mm = truth.params["nodes_mm"]
         .as_array()
         .cloned()
@@ -305,6 +294,7 @@ pub fn write(dir: &Path, seed: u64, size: [u32; 2]) -> anyhow::Result<Written> {
     Ok(Written {
         nodes: nodes.len(),
         scene,
+        block_frames,
     })
 }
 
