@@ -229,23 +229,24 @@ fn unknown_preset_is_a_clear_input_error() {
     }
 }
 
+/// `honeycombd synth ARGS --out OUT`.
+fn synth_cli(args: &[&str], out: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
+        .arg("synth")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn cli_writes_png_and_truth_for_each_seed() {
     let dir = tempfile::tempdir().unwrap();
-    let status = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
-        .args([
-            "synth",
-            "--preset",
-            "small_cells",
-            "--seed",
-            "7",
-            "--count",
-            "2",
-            "--out",
-        ])
-        .arg(dir.path())
-        .output()
-        .unwrap();
+    let status = synth_cli(
+        &["--preset", "small_cells", "--seed", "7", "--count", "2"],
+        dir.path(),
+    );
     assert!(
         status.status.success(),
         "{}",
@@ -261,11 +262,7 @@ fn cli_writes_png_and_truth_for_each_seed() {
         assert_eq!(img.as_raw(), expected.as_raw());
         assert_eq!(truth.nodes.len(), expected_truth.nodes.len());
     }
-    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
-        .args(["synth", "--preset", "nope", "--out"])
-        .arg(dir.path().join("never"))
-        .output()
-        .unwrap();
+    let bad = synth_cli(&["--preset", "nope"], &dir.path().join("never"));
     assert_eq!(bad.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
@@ -313,20 +310,20 @@ fn parallax_truth_is_on_the_top_edges_not_the_bottom_copy() {
 #[test]
 fn a_still_sequence_is_one_block_under_new_noise_and_the_gantry_hides_a_band() {
     let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
-        .args([
-            "synth",
+    let out = synth_cli(
+        &[
             "--preset",
             "small_cells",
             "--seed",
             "7",
             "--count",
             "3",
-        ])
-        .args(["--still", "--gantry", "0.3", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
+            "--still",
+            "--gantry",
+            "0.3",
+        ],
+        dir.path(),
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -371,12 +368,7 @@ fn a_still_sequence_refuses_the_3d_presets_and_a_gantry_wider_than_the_view() {
         &["--preset", "paper", "--still", "--gantry", "1.5"][..],
         &["--preset", "paper", "--still", "--gantry", "NaN"][..],
     ] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_honeycombd"))
-            .arg("synth")
-            .args(args)
-            .args(["--out", "/nonexistent/never-made"])
-            .output()
-            .unwrap();
+        let out = synth_cli(args, std::path::Path::new("/nonexistent/never-made"));
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert_eq!(err.lines().count(), 1, "{err}");
