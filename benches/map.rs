@@ -72,6 +72,86 @@ struct Accuracy {
     noise: f64,
     inner_single: f64,
     inner_fused: f64,
+    nodes: Vec<NodeBias>,
+}
+
+/// One truth node's detections over the frames that found it.
+struct NodeBias {
+    /// Distance to the nearest frame border, in cells.
+    border_cells: f64,
+    /// The degree the detector gave it most often.
+    degree: u8,
+    /// Mean offset (detection - truth), pixels.
+    bias: [f64; 2],
+    /// Unit vector from the frame centre to the node.
+    outward: [f64; 2],
+    /// Squared scatter about the mean, summed over the frames, and the frame count.
+    scatter2: f64,
+    frames: usize,
+}
+
+/// Prints the per-node bias of one sequence split by distance to the border, by degree
+/// (inside a cell from the border) and with its signed radial part (+: away from the centre).
+fn print_bias_split(label: &str, nodes: &[NodeBias]) {
+    type Group = (&'static str, fn(&NodeBias) -> bool);
+    let groups: [Group; 8] = [
+        ("all", |_| true),
+        ("border < 0.5 cell", |n| n.border_cells < 0.5),
+        ("border 0.5-1 cell", |n| {
+            (0.5..1.0).contains(&n.border_cells)
+        }),
+        ("border 1-2 cells", |n| (1.0..2.0).contains(&n.border_cells)),
+        ("border > 2 cells", |n| n.border_cells >= 2.0),
+        ("inner, degree 1", |n| {
+            n.border_cells >= 1.0 && n.degree == 1
+        }),
+        ("inner, degree 2", |n| {
+            n.border_cells >= 1.0 && n.degree == 2
+        }),
+        ("inner, degree 3", |n| {
+            n.border_cells >= 1.0 && n.degree == 3
+        }),
+    ];
+    for (name, pick) in groups {
+        let picked: Vec<&NodeBias> = nodes.iter().filter(|n| pick(n)).collect();
+        if picked.is_empty() {
+            continue;
+        }
+        let k = picked.len() as f64;
+        let bias2 = picked
+            .iter()
+            .map(|n| n.bias[0].powi(2) + n.bias[1].powi(2))
+            .sum::<f64>();
+        let (scatter2, frames) = picked
+            .iter()
+            .fold((0.0, 0usize), |(s, f), n| (s + n.scatter2, f + n.frames));
+        let radial = picked
+            .iter()
+            .map(|n| n.bias[0] * n.outward[0] + n.bias[1] * n.outward[1])
+            .collect::<Vec<_>>();
+        let radial_mean = radial.iter().sum::<f64>() / k;
+        let tangential2 = picked
+            .iter()
+            .zip(&radial)
+            .map(|(n, r)| n.bias[0].powi(2) + n.bias[1].powi(2) - r * r)
+            .sum::<f64>();
+        let bias = (bias2 / k).sqrt();
+        let noise = (scatter2 / frames.max(1) as f64).sqrt();
+        println!(
+            "| {label} | {name} | {} | {:.3} | {:.3} | {:.2} | {:+.3} | {:.3} | {:.1} |",
+            picked.len(),
+            bias,
+            noise,
+            bias / noise,
+            radial_mean,
+            (tangential2 / k).max(0.0).sqrt(),
+            100.0 * bias2
+                / nodes
+                    .iter()
+                    .map(|n| n.bias[0].powi(2) + n.bias[1].powi(2))
+                    .sum::<f64>()
+        );
+    }
 }
 
 fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u64) -> Accuracy {
@@ -80,6 +160,7 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
     let mut single = eval::ImageScore::default();
     // Each truth node's offsets in the frames that found it within eval's radius.
     let mut offsets: HashMap<u32, Vec<[f64; 2]>> = HashMap::new();
+    let mut degrees: HashMap<u32, [usize; 8]> = HashMap::new();
     let mut truth = None;
     for i in 0..frames {
         let (mut img, t) = block.render(&noisy(i)).expect("render");
@@ -91,10 +172,14 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
             let nearest = d
                 .nodes
                 .iter()
-                .map(|n| ((n.x - tn.x).hypot(n.y - tn.y), [n.x - tn.x, n.y - tn.y]))
+                .map(|n| {
+                    let off = [n.x - tn.x, n.y - tn.y];
+                    (off[0].hypot(off[1]), off, n.degree)
+                })
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            if let Some((_, off)) = nearest.filter(|(dist, _)| *dist <= r) {
+            if let Some((_, off, degree)) = nearest.filter(|(dist, _, _)| *dist <= r) {
                 offsets.entry(tn.id).or_default().push(off);
+                degrees.entry(tn.id).or_default()[usize::from(degree).min(7)] += 1;
             }
         }
         map.observe(&d);
@@ -111,7 +196,12 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
     );
     let (mut bias2, mut noise2, mut nodes, mut samples) = (0.0, 0.0, 0.0, 0.0);
     let (mut inner_single2, mut inner_samples) = (0.0, 0.0);
-    for v in offsets.values() {
+    let mut per_node = Vec::new();
+    let centre = [0.5 * (w - 1.0), 0.5 * (h - 1.0)];
+    for tn in &truth.nodes {
+        let Some(v) = offsets.get(&tn.id) else {
+            continue;
+        };
         let k = v.len() as f64;
         let mean = [
             v.iter().map(|p| p[0]).sum::<f64>() / k,
@@ -119,10 +209,24 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
         ];
         bias2 += mean[0].powi(2) + mean[1].powi(2);
         nodes += 1.0;
+        let mut scatter2 = 0.0;
         for p in v {
-            noise2 += (p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2);
+            scatter2 += (p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2);
             samples += 1.0;
         }
+        noise2 += scatter2;
+        let (ox, oy) = (tn.x - centre[0], tn.y - centre[1]);
+        let len = ox.hypot(oy).max(1e-9);
+        let counts = degrees[&tn.id];
+        let degree = (0..8).max_by_key(|&d| counts[d]).unwrap_or(0) as u8;
+        per_node.push(NodeBias {
+            border_cells: tn.x.min(tn.y).min(w - 1.0 - tn.x).min(h - 1.0 - tn.y) / margin,
+            degree,
+            bias: mean,
+            outward: [ox / len, oy / len],
+            scatter2,
+            frames: v.len(),
+        });
     }
     let r = eval::node_radius(&truth);
     for tn in truth.nodes.iter().filter(|n| inner(n.x, n.y)) {
@@ -152,6 +256,7 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
         noise: (noise2 / samples).sqrt(),
         inner_single: (inner_single2 / inner_samples).sqrt(),
         inner_fused: (inner_fused2 / inner_fused_n).sqrt(),
+        nodes: per_node,
     }
 }
 
@@ -162,6 +267,34 @@ fn main() {
         .position(|a| a == "--frames")
         .and_then(|i| args.get(i + 1))
         .map_or(1000, |v| v.parse().expect("--frames N"));
+    // `--accuracy`: the fused-RMS tables only; `--only preset:seed,...` and
+    // `--sigma a,b,...` narrow them (for quick runs while working on the detector).
+    let accuracy_only = args.iter().any(|a| a == "--accuracy");
+    let value_of = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+    };
+    let sequences: Vec<(String, u64)> = value_of("--only").map_or_else(
+        || {
+            [("clean", 1), ("paper", 1), ("paper", 2), ("hd", 1)]
+                .map(|(p, s)| (p.to_string(), s))
+                .to_vec()
+        },
+        |v| {
+            v.split(',')
+                .map(|ps| {
+                    let (p, s) = ps.split_once(':').expect("--only preset:seed");
+                    (p.to_string(), s.parse().expect("--only preset:seed"))
+                })
+                .collect()
+        },
+    );
+    let sigmas: Vec<f64> = value_of("--sigma").map_or(vec![0.0, 4.0, 8.0], |v| {
+        v.split(',')
+            .map(|x| x.parse().expect("--sigma a,b"))
+            .collect()
+    });
     let mut det = detector(&RecipeConfig::default(), None).expect("graph recipe");
 
     println!("fused node RMS after 30 frames of sensor noise (eval's matching), with extra");
@@ -173,9 +306,10 @@ fn main() {
     println!("inner: nodes farther than a cell from the frame border");
     println!("| preset | seed | sigma | single RMS px | fused RMS px | ratio | fused F1 | bias px | noise px | floor | inner single | inner fused | inner ratio |");
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    for (preset, seed) in [("clean", 1), ("paper", 1), ("paper", 2), ("hd", 1)] {
-        for sigma in [0.0, 4.0, 8.0] {
-            let a = accuracy(&mut *det, preset, seed, sigma, 30);
+    let mut splits = Vec::new();
+    for (preset, seed) in &sequences {
+        for &sigma in &sigmas {
+            let a = accuracy(&mut *det, preset, *seed, sigma, 30);
             println!(
                 "| {preset} | {seed} | {sigma} | {:.3} | {:.3} | {:.3} | {:.4} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
                 a.single,
@@ -189,7 +323,25 @@ fn main() {
                 a.inner_fused,
                 a.inner_fused / a.inner_single
             );
+            splits.push((format!("{preset} {seed} σ{sigma}"), a.nodes));
         }
+    }
+
+    println!("\nper-node detector bias over the 30 frames: bias = RMS of the nodes' mean offsets,");
+    println!("noise = RMS scatter about them, radial = mean signed radial part of the offset (+:");
+    println!(
+        "away from the frame centre), tangential = RMS of the rest, share = of the sequence's"
+    );
+    println!(
+        "summed squared bias; degree = the one the detector gives most often; inner: > 1 cell"
+    );
+    println!("| sequence | nodes | count | bias px | noise px | bias/noise | radial px | tangential px | share % |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for (label, nodes) in &splits {
+        print_bias_split(label, nodes);
+    }
+    if accuracy_only {
+        return;
     }
 
     println!("\nids over {id_frames} noisy frames (paper 1):");

@@ -128,6 +128,48 @@ pub fn sample_run(
     true
 }
 
+/// The samples `k0..=k1` of a profile of `2 * half + 1` samples centred on `centre` in steps
+/// of `step` that [`sample_run`] can read, or `None` when fewer than two lie inside on either
+/// side of the centre (no room to see the ridge fall).
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::samples_inside;
+/// assert_eq!(samples_inside(20, 20, (10.0, 10.0), (1.0, 0.0), 4), Some((0, 8)));
+/// // 3 px from the right border: the samples from x = 19 on are left out.
+/// assert_eq!(samples_inside(20, 20, (16.0, 10.0), (1.0, 0.0), 4), Some((0, 6)));
+/// assert_eq!(samples_inside(20, 20, (17.5, 10.0), (1.0, 0.0), 4), None);
+/// ```
+pub fn samples_inside(
+    width: usize,
+    height: usize,
+    centre: (f32, f32),
+    step: (f32, f32),
+    half: usize,
+) -> Option<(usize, usize)> {
+    // sample_run needs the right and lower neighbours: positions below the last pixel,
+    // with a 1/256 px margin for its fixed point.
+    let (xmax, ymax) = (
+        width as f32 - 1.0 - 1.0 / 128.0,
+        height as f32 - 1.0 - 1.0 / 128.0,
+    );
+    let inside = |k: isize| {
+        let (x, y) = (centre.0 + k as f32 * step.0, centre.1 + k as f32 * step.1);
+        x >= 0.0 && y >= 0.0 && x < xmax && y < ymax
+    };
+    let h = half as isize;
+    if !inside(0) {
+        return None;
+    }
+    let (mut lo, mut hi) = (0isize, 0isize);
+    while lo > -h && inside(lo - 1) {
+        lo -= 1;
+    }
+    while hi < h && inside(hi + 1) {
+        hi += 1;
+    }
+    (lo <= -2 && hi >= 2).then_some(((lo + h) as usize, (hi + h) as usize))
+}
+
 /// Distance in pixels between profiles along a wall. Every second pixel: the line fit
 /// averages the profiles, and the error of a node is set by the ridge's own noise well before
 /// by the count of profiles (tried on the dev set: stride 1 gives the same RMS within 0.005
@@ -223,7 +265,18 @@ pub fn fit_walls(
         for i in 0..count {
             let t = first + i as f32 * stride;
             let (px, py) = (cx + t * ux, cy + t * uy);
-            let from = (px - reach * nx, py - reach * ny);
+            // Beside the frame border the profile keeps the samples inside the image: a
+            // wall running a few pixels from the border is still fitted, so a junction
+            // there keeps its walls (else it is placed as the end of the one left).
+            let Some((k0, k1)) = samples_inside(width, height, (px, py), (nx, ny), half_steps)
+            else {
+                continue;
+            };
+            let from = (
+                px - (half_steps - k0) as f32 * nx,
+                py - (half_steps - k0) as f32 * ny,
+            );
+            let profile = &mut profile[..=k1 - k0];
             if !sample_run(gray, width, height, from, (nx, ny), profile) {
                 continue;
             }
@@ -233,7 +286,7 @@ pub fn fit_walls(
                 }
             }
             if let Some(r) = ridge_run(profile, p.min_contrast, p.max_seam) {
-                let off = r.centre - reach;
+                let off = r.centre + k0 as f32 - reach;
                 scratch.push([px + off * nx, py + off * ny, r.height]);
                 contrast_sum += r.height;
                 width_sum += r.right - r.left;

@@ -7,6 +7,10 @@ use crate::recipe::vision::binary::{east, west, BitImage, BitIter};
 
 const NONE: u32 = u32::MAX;
 
+/// Free ends closer than this to the frame border are where the border cuts a wall
+/// (the skeleton's frame is cleared, so they stop a pixel or two inside).
+const BORDER_END_PX: f32 = 3.0;
+
 /// A node of the skeleton graph before fitting: the centroid of its skeleton pixels.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SkelNode {
@@ -235,7 +239,7 @@ impl Topology {
     pub fn build(&mut self, skel: &BitImage, s: &Simplify) {
         let (width, height) = (skel.width() as usize, skel.height() as usize);
         self.trace(skel);
-        self.simplify(s);
+        self.simplify(s, width, height);
         self.make_walls(s);
         self.bridge_gaps(s, width, height);
     }
@@ -483,7 +487,16 @@ impl Topology {
         }
     }
 
-    fn simplify(&mut self, s: &Simplify) {
+    fn simplify(&mut self, s: &Simplify, width: usize, height: usize) {
+        // A chain that runs into the frame border is a wall the border cuts, not a spur:
+        // without it a junction a few pixels inside the border loses that wall and is
+        // placed as the end of another, pixels short.
+        let (xmax, ymax) = (
+            width as f32 - 1.0 - BORDER_END_PX,
+            height as f32 - 1.0 - BORDER_END_PX,
+        );
+        let at_border =
+            |n: SkelNode| n.x < BORDER_END_PX || n.y < BORDER_END_PX || n.x > xmax || n.y > ymax;
         self.parent.clear();
         self.parent.extend(0..self.nodes.len() as u32);
         // Spurs go first, in a few rounds: removing one can expose the next.
@@ -498,7 +511,8 @@ impl Topology {
                 let (a, b) = (self.find(e.a), self.find(e.b));
                 let (da, db) = (self.degree[a as usize], self.degree[b as usize]);
                 let len = self.edge_length(&e);
-                let spur = (da == 1 && db >= 3) || (db == 1 && da >= 3);
+                let spur = (da == 1 && db >= 3 && !at_border(self.nodes[a as usize]))
+                    || (db == 1 && da >= 3 && !at_border(self.nodes[b as usize]));
                 let speck = da == 1 && db == 1;
                 if (spur || speck) && len < s.spur_len {
                     self.edges[i].alive = false;
