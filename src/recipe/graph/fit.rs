@@ -22,8 +22,8 @@ pub struct WallLine {
     pub width: f32,
     /// Mean offset of the run's middle from the ridge centre along the normal (-uy, ux).
     pub mid_offset: f32,
-    /// Dark walls: mean offset, along the normal (-uy, ux), of the run's outer edge (the
-    /// side away from the principal point) from the ridge centre; see [`outer_edge`].
+    /// Mean offset, along the normal (-uy, ux), of the run's outer edge (the side away from
+    /// the principal point) from the ridge centre; see [`outer_edge`].
     pub edge_offset: f32,
 }
 
@@ -291,11 +291,9 @@ pub fn fit_walls(
                 contrast_sum += r.height;
                 width_sum += r.right - r.left;
                 mid_sum += 0.5 * (r.left + r.right) - r.centre;
-                if !bright {
-                    if let Some(e) = outer_edge(profile, &r, outward > 0.0) {
-                        edge_sum += e - r.centre;
-                        edges += 1;
-                    }
+                if let Some(e) = outer_edge(profile, &r, outward > 0.0) {
+                    edge_sum += e - r.centre;
+                    edges += 1;
                 }
             }
         }
@@ -689,6 +687,102 @@ pub fn correct_band_pull(
         l.cy += shift * ny;
     }
     slope
+}
+
+/// The step of a histogram below which lies `1 / parts` of its count.
+fn quantile(hist: &[u32], parts: u32) -> usize {
+    let n: u32 = hist.iter().sum();
+    let (mut seen, mut step) = (0u32, 0usize);
+    while step + 1 < hist.len() && parts * (seen + hist[step]) < n {
+        seen += hist[step];
+        step += 1;
+    }
+    step
+}
+
+/// Moves the lines of the accepted walls (`keep`) outward, away from the frame centre, by
+/// the pull toward it that the frame's walls show, and returns the largest shift (0 when
+/// there is no pull to correct).
+///
+/// Toward the borders a tall block shows each wall's inner face as a band beside its top
+/// edge, on the side toward the principal point, widening with the wall's distance from that
+/// point along its normal, `g`. Where the band is too faint or narrow to join the run (lit
+/// from above, drawn backlit walls: [`correct_band_pull`] finds nothing there) it still
+/// lifts the ridge's inner flank and pulls its centre inward, by the same amount in every
+/// frame of a still block, so no average over frames removes it. The outer edge of the run
+/// stays where the top edge is: its distance beyond the centre grows by the pull. Its median
+/// over the single foils per band of `|g|`, less that of the central walls, is the pull at
+/// that distance; every wall is moved out by it, interpolated. The principal point is taken at the frame centre.
+pub fn correct_face_pull(
+    lines: &mut [WallLine],
+    keep: &[bool],
+    centre: [f32; 2],
+    reach: f32,
+) -> f32 {
+    /// Distance bands of `|g|` over the half diagonal.
+    const BINS: usize = 8;
+    /// Outer-edge offsets are counted in steps of 1/32 px up to 8 px.
+    const STEPS: usize = 256;
+    /// Walls a band needs for its quantile to count.
+    const MIN_WALLS: u32 = 30;
+    let outward = |l: &WallLine| (l.cx - centre[0]) * -l.uy + (l.cy - centre[1]) * l.ux;
+    let bin_of = |g: f32| ((g.abs() / reach * BINS as f32) as usize).min(BINS - 1);
+    let mut counts = [[0u32; STEPS]; BINS];
+    for (l, _) in lines
+        .iter()
+        .zip(keep)
+        .filter(|(l, k)| **k && l.edge_offset != 0.0)
+    {
+        let g = outward(l);
+        let out = l.edge_offset * g.signum();
+        counts[bin_of(g)][((out * 32.0).max(0.0) as usize).min(STEPS - 1)] += 1;
+    }
+    // The glued double walls' outer edges lie farther out than the single foils' (by a
+    // foil's width and more), and their share changes from band to band (their normals all
+    // share the ribbon's direction), so only the single foils are compared: those below
+    // 1.4 times the low quartile of the central walls, whose edges no band has moved.
+    let Some(central) = counts.iter().find(|h| h.iter().sum::<u32>() >= MIN_WALLS) else {
+        return 0.0;
+    };
+    let split = ((1.4 * (quantile(central, 4) as f32 + 0.5)) as usize).min(STEPS);
+    // (band centre |g|, the single foils' median outer edge) of the bands with enough walls.
+    let mut curve = [[0f32; 2]; BINS];
+    let mut used = 0;
+    for (b, hist) in counts.iter().enumerate() {
+        let singles = &hist[..split];
+        if singles.iter().sum::<u32>() < MIN_WALLS {
+            continue;
+        }
+        let q = (quantile(singles, 2) as f32 + 0.5) / 32.0;
+        curve[used] = [(b as f32 + 0.5) * reach / BINS as f32, q];
+        used += 1;
+    }
+    if used < 3 {
+        return 0.0;
+    }
+    let curve = &curve[..used];
+    let base = curve[0][1];
+    // The pull at |g|: linear between the bands' centres, on along the last segment beyond
+    // them, none inside the first; never inward.
+    let pull = |g: f32| {
+        let i = curve.partition_point(|c| c[0] < g).clamp(1, used - 1);
+        let ([g0, q0], [g1, q1]) = (curve[i - 1], curve[i]);
+        let q = q0 + (q1 - q0) * (g - g0) / (g1 - g0);
+        if g <= curve[0][0] {
+            0.0
+        } else {
+            (q - base).max(0.0)
+        }
+    };
+    let mut largest = 0f32;
+    for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
+        let g = outward(l);
+        let shift = pull(g.abs());
+        largest = largest.max(shift);
+        l.cx += shift * g.signum() * -l.uy;
+        l.cy += shift * g.signum() * l.ux;
+    }
+    largest
 }
 
 /// Places every node at the least-squares intersection of the lines of its accepted walls

@@ -345,8 +345,13 @@ impl GraphDetector {
         let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
         // Faint dark foils on a light table are placed by their outer edges; any other walls
         // by the band that their widths show, if any.
-        if fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach) == 0.0 && !bright {
-            fit::place_on_top_edges(&mut self.lines, &self.keep, centre, reach);
+        let mut moved = fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach) != 0.0;
+        if !moved && !bright {
+            moved = fit::place_on_top_edges(&mut self.lines, &self.keep, centre, reach) != 0.0;
+        }
+        // Bands too faint to join the ridge still pull it toward the centre.
+        if !moved {
+            fit::correct_face_pull(&mut self.lines, &self.keep, centre, reach);
         }
         fit::place_nodes(
             &self.topo,
