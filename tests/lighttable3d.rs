@@ -64,6 +64,45 @@ fn light_table_frames_are_found_above_their_floors() {
     }
 }
 
+#[test]
+fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
+    // 3d_tilt seed 13: a light table seen 10° off straight down, so the bands' vanishing
+    // point lies ~1000 px left of the frame (at 1280x960). Main before the vanishing point
+    // took it at the frame centre: node F1 0.802 here (640x480), bottom edges taken for walls.
+    let (gray, truth) = render("3d_tilt", 13, Some([640, 480])).unwrap();
+    let score = |params: &GraphParams| {
+        let det = GraphDetector::new(params).detect(&gray, &mut Trace::default());
+        let m = eval::score(&det, &truth).metrics();
+        println!("{:?}: {m:?}", params.vanishing_point);
+        m
+    };
+    // Estimated from the frame's bands (measured: F1 0.948, RMS 0.480 px).
+    let m = score(&GraphParams::default());
+    assert!(m.node_f1.unwrap() >= 0.93, "estimated: F1 {:?}", m.node_f1);
+    assert!(
+        m.node_rms_px.unwrap() <= 0.6,
+        "estimated: RMS {:?}",
+        m.node_rms_px
+    );
+    // From the true camera, as a config with its [calibration] gives it (measured: F1
+    // 0.990, RMS 0.371 px, radial -0.036 px).
+    let toml = honeycombd::tools::synth::scene3d::truth_calibration_toml(&truth).unwrap();
+    let config = honeycombd::daemon::config::Config::parse(&toml).unwrap();
+    assert!(config.recipe.graph.vanishing_point.is_some());
+    let m = score(&config.recipe.graph);
+    assert!(m.node_f1.unwrap() >= 0.98, "calibrated: F1 {:?}", m.node_f1);
+    assert!(
+        m.node_rms_px.unwrap() <= 0.45,
+        "calibrated: RMS {:?}",
+        m.node_rms_px
+    );
+    assert!(
+        m.node_radial_px.unwrap().abs() <= 0.1,
+        "calibrated: radial {:?}",
+        m.node_radial_px
+    );
+}
+
 /// The map leaves out frames below this confidence (`[map] min_confidence`'s default).
 const LOW: f64 = 0.5;
 

@@ -94,6 +94,36 @@ impl CalibrationConfig {
         Calibration::new(h).map_err(|reason| Invalid::new("homography", reason))
     }
 
+    /// Where the table's normal vanishes in the image, the camera form's pinhole image of
+    /// the table board's z axis (the principal point when the camera looks straight down):
+    /// the walls' vertical faces of a tall block run toward it, so the graph recipe takes
+    /// their top edges on the side away from it. `None` for the flat forms, or a camera whose
+    /// axis lies in the table's plane.
+    ///
+    /// ```
+    /// use honeycombd::calib::CalibrationConfig;
+    /// use honeycombd::calib::model::{Camera, Pose};
+    /// let mut c = CalibrationConfig::default();
+    /// assert_eq!(c.vertical_vanishing_point(), None);
+    /// c.camera = Some(Camera::pinhole(640, 480, 1000.0, 1000.0, 320.0, 240.0));
+    /// // Leaning 0.1 rad about the camera's x axis: the table's normal vanishes below.
+    /// c.table = Some(Pose { rvec: [0.1, 0.0, 0.0], tvec: [0.0, 0.0, 500.0] });
+    /// let [x, y] = c.vertical_vanishing_point().unwrap();
+    /// assert!((x - 320.0).abs() < 1e-9 && (y - (240.0 - 1000.0 * 0.1f64.tan())).abs() < 1e-9);
+    /// ```
+    pub fn vertical_vanishing_point(&self) -> Option<[f64; 2]> {
+        let (camera, table) = (self.camera.as_ref()?, self.table.as_ref()?);
+        let r = table.rotation();
+        let z = [r[0][2], r[1][2], r[2][2]];
+        if z[2].abs() < 1e-9 {
+            return None;
+        }
+        Some([
+            camera.fx * z[0] / z[2] + camera.cx,
+            camera.fy * z[1] / z[2] + camera.cy,
+        ])
+    }
+
     /// Table position in mm of pixel position (x, y); for a section that passed `validate()`.
     /// Code mapping many points keeps the [`Calibration`] from [`Self::calibration`] instead.
     pub fn to_table(&self, x: f64, y: f64) -> (f64, f64) {

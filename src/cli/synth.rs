@@ -188,6 +188,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         image
             .save(&png)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", png.display()))?;
+        if three_d {
+            // The true camera beside the frame, so `--config STEM.camera.toml` gives the
+            // recipe what a calibration would.
+            let toml = out.join(format!("{stem}.camera.toml"));
+            std::fs::write(&toml, scene3d::truth_calibration_toml(&truth)?)
+                .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", toml.display()))?;
+        }
         let json = out.join(format!("{stem}.truth.json"));
         std::fs::write(&json, serde_json::to_string(&truth)?)
             .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", json.display()))?;

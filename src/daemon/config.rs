@@ -48,7 +48,7 @@ impl Config {
     /// for a number its key's type cannot hold (`workers = -1`) the range the key allows.
     pub fn parse(text: &str) -> Result<Config, String> {
         let deserializer = toml::Deserializer::new(text);
-        let config: Config = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let mut config: Config = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
             let reason = inner.message().to_string();
@@ -69,6 +69,9 @@ impl Config {
             format!("key `{path}`: {reason}{line}{allowed}")
         })?;
         config.validate().map_err(|i| i.to_string())?;
+        // The recipe finds a tall block's top edges on the side of its bands away from where
+        // the calibrated camera sees the table's normal vanish.
+        config.recipe.graph.vanishing_point = config.calibration.vertical_vanishing_point();
         Ok(config)
     }
 

@@ -49,6 +49,8 @@ pub struct FitScratch {
     profile: Vec<f32>,
     /// Normal equations per node of [`place_nodes`].
     normals: Vec<[f64; 5]>,
+    /// Per-wall values to take a percentile of ([`vanishing_point`]).
+    values: Vec<f32>,
 }
 
 /// Weighted total-least-squares line through points: centroid and principal direction.
@@ -544,7 +546,8 @@ pub fn outer_edge(profile: &[f32], run: &Ridge, outward_up: bool) -> Option<f32>
 /// edge stays at the top edge's centre plus the blurred edge's half width. That half width
 /// is measured on the walls passing close to the centre, where there is no band and the
 /// ridge's centre is the top edge's; every other wall is placed that far inside its outer
-/// edge. The principal point is taken at the frame centre.
+/// edge. `centre` is the vanishing point of the walls' vertical faces (see
+/// [`vanishing_point`]).
 pub fn place_on_top_edges(
     lines: &mut [WallLine],
     keep: &[bool],
@@ -601,6 +604,190 @@ pub fn place_on_top_edges(
     half_width
 }
 
+/// How much darker the frame is on the +normal side of each accepted dark wall (`keep`)
+/// than on its −normal side, in grey levels, into `out` (0 for the other walls): the mean
+/// of profiles across the wall's middle half from 2 to `reach` px on each side.
+///
+/// On a light table the band of inner face beside each top edge mirrors the panel some
+/// 20-30 levels darker, on the side toward the vanishing point of the walls' vertical faces
+/// and as wide as the wall's distance from that point allows; so the difference grows
+/// linearly with that distance until the band fills the `reach`, and its sign says on which
+/// side of the wall the point lies (see [`vanishing_point`]).
+///
+/// ```
+/// use imageproc::gray_image;
+/// use honeycombd::recipe::graph::fit::{band_sides, FitScratch, WallLine};
+/// // A dark foil in column 3, a band (200) right of it, the panel (240) left of it.
+/// let row = [240, 240, 240, 150, 200, 200, 200, 240];
+/// let img = image::GrayImage::from_fn(8, 8, |x, _| image::Luma([row[x as usize]]));
+/// // A vertical wall: its normal (-uy, ux) = (-1, 0) points left, away from the band.
+/// let line = WallLine { cx: 3.0, cy: 4.0, ux: 0.0, uy: 1.0, ..WallLine::default() };
+/// let mut out = Vec::new();
+/// band_sides(&img, &[line], &[true], 3, &mut out, &mut FitScratch::default());
+/// assert_eq!(out, vec![-40.0]);
+/// ```
+pub fn band_sides(
+    gray: &image::GrayImage,
+    lines: &[WallLine],
+    keep: &[bool],
+    reach: usize,
+    out: &mut Vec<f32>,
+    scratch: &mut FitScratch,
+) {
+    /// Profiles per wall, over its middle half.
+    const PROFILES: usize = 5;
+    let (width, height) = (gray.width() as usize, gray.height() as usize);
+    let profile = &mut scratch.profile;
+    profile.clear();
+    profile.resize(2 * reach + 1, 0.0);
+    out.clear();
+    out.resize(lines.len(), 0.0);
+    let near = 2.min(reach);
+    for ((l, _), side) in lines
+        .iter()
+        .zip(keep)
+        .zip(out.iter_mut())
+        .filter(|((_, k), _)| **k)
+    {
+        let (nx, ny) = (-l.uy, l.ux);
+        let (mut sum, mut count) = (0f32, 0u32);
+        for i in 0..PROFILES {
+            // Lines pass through their walls' middles; the reach, about half a wall, keeps
+            // the profiles of most walls off the junctions.
+            let t = (i as f32 / (PROFILES - 1) as f32 - 0.5) * 2.0 * reach as f32;
+            let (px, py) = (l.cx + t * l.ux, l.cy + t * l.uy);
+            let from = (px - reach as f32 * nx, py - reach as f32 * ny);
+            if !sample_run(gray.as_raw(), width, height, from, (nx, ny), profile) {
+                continue;
+            }
+            let minus: f32 = profile[..=reach - near].iter().sum();
+            let plus: f32 = profile[reach + near..].iter().sum();
+            sum += minus - plus;
+            count += 1;
+        }
+        if count > 0 {
+            *side = sum / (count * (reach - near + 1) as u32) as f32;
+        }
+    }
+}
+
+/// The vanishing point of the walls' vertical faces (the image of the table's normal; the
+/// principal point when the camera looks straight down) from the band sides of the accepted
+/// walls ([`band_sides`]), starting at `start`; `None` when the frame shows no bands to
+/// speak of or too few walls say where it is.
+///
+/// The band seen beside a wall is `k · n·(V − c)` wide (line point `c`, normal `n`, `k` the
+/// block's height over the camera's distance), so where it is narrower than the profiles'
+/// reach the side difference is `β · n·(V − c)`: linear in `(βV, β)`, a least-squares fit
+/// of three unknowns. Walls whose band fills the reach (the difference saturates) are left
+/// out, by the fit's own prediction after the first round; so are walls whose difference has
+/// the other sign than predicted (a bottom edge taken for a wall sees the band on its far
+/// side).
+pub fn vanishing_point(
+    lines: &[WallLine],
+    keep: &[bool],
+    sides: &[f32],
+    start: [f32; 2],
+    scratch: &mut FitScratch,
+) -> Option<[f32; 2]> {
+    /// Fewest walls a fit stands on.
+    const MIN_WALLS: usize = 20;
+    /// A band this many grey levels darker than the panel, filling the reach, is one to
+    /// speak of: the sensor noise averages out well below it over 5 profiles of 10 samples.
+    const MIN_SATURATED: f32 = 6.0;
+    let kept = || {
+        lines
+            .iter()
+            .zip(keep)
+            .zip(sides)
+            .filter(|((_, k), _)| **k)
+            .map(|((l, _), &a)| (l, a))
+    };
+    // The saturated difference: the 90th percentile of its size.
+    let sizes = &mut scratch.values;
+    sizes.clear();
+    sizes.extend(kept().map(|(_, a)| a.abs()));
+    if sizes.len() < MIN_WALLS {
+        return None;
+    }
+    let at = sizes.len() * 9 / 10;
+    let saturated = *sizes.select_nth_unstable_by(at, |a, b| a.total_cmp(b)).1;
+    if saturated < MIN_SATURATED {
+        return None;
+    }
+    let linear = 0.5 * saturated;
+    // Relative to `start`, so the normal equations stay well scaled.
+    let (x0, y0) = (start[0] as f64, start[1] as f64);
+    let mut fit: Option<(f64, f64, f64)> = None;
+    for _ in 0..6 {
+        let mut n = [[0f64; 3]; 3];
+        let mut rhs = [0f64; 3];
+        let mut used = 0;
+        for (l, a) in kept() {
+            let (nx, ny) = (-l.uy as f64, l.ux as f64);
+            let g = nx * (l.cx as f64 - x0) + ny * (l.cy as f64 - y0);
+            let a = a as f64;
+            let take = match fit {
+                None => a.abs() < linear as f64,
+                Some((vx, vy, beta)) => {
+                    let predicted = beta * (nx * vx + ny * vy - g);
+                    predicted.abs() < linear as f64 && predicted * a >= 0.0
+                }
+            };
+            if !take {
+                continue;
+            }
+            let x = [nx, ny, -g];
+            for i in 0..3 {
+                rhs[i] += x[i] * a;
+                for j in 0..3 {
+                    n[i][j] += x[i] * x[j];
+                }
+            }
+            used += 1;
+        }
+        if used < MIN_WALLS {
+            return None;
+        }
+        let [bx, by, beta] = solve3(n, rhs)?;
+        if beta <= 0.0 {
+            return None;
+        }
+        let next = (bx / beta, by / beta, beta);
+        let settled = fit.is_some_and(|(vx, vy, _)| (vx - next.0).hypot(vy - next.1) < 1.0);
+        fit = Some(next);
+        if settled {
+            break;
+        }
+    }
+    let (vx, vy, _) = fit?;
+    let v = [(x0 + vx) as f32, (y0 + vy) as f32];
+    v.iter().all(|c| c.is_finite()).then_some(v)
+}
+
+/// Solves the 3×3 system `n · x = rhs` by Cramer's rule; `None` when it is singular.
+fn solve3(n: [[f64; 3]; 3], rhs: [f64; 3]) -> Option<[f64; 3]> {
+    let det3 = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det3(n);
+    let scale = n.iter().flatten().fold(0f64, |m, v| m.max(v.abs()));
+    if d.abs() <= 1e-12 * scale.powi(3) || !d.is_finite() {
+        return None;
+    }
+    let mut x = [0f64; 3];
+    for (k, xk) in x.iter_mut().enumerate() {
+        let mut m = n;
+        for (row, &r) in m.iter_mut().zip(&rhs) {
+            row[k] = r;
+        }
+        *xk = det3(m) / d;
+    }
+    Some(x)
+}
+
 /// Moves the lines of the accepted walls (`keep`) off the band of inner face that a tall
 /// block shows beside each top edge, away from the frame centre, and returns the band width
 /// per pixel of distance it found (0 when it found none).
@@ -612,7 +799,7 @@ pub fn place_on_top_edges(
 /// (a light table: the faces mirror the panel, a little darker), the run measured across each
 /// wall widens linearly with `g`; the slope of that line, over the walls of the frame, is the
 /// band per pixel of `g`, and the top edge lies half the band outward from the run's middle.
-/// The principal point is taken at the frame centre (no calibration here).
+/// `centre` is the vanishing point of the walls' vertical faces (see [`vanishing_point`]).
 pub fn correct_band_pull(
     lines: &mut [WallLine],
     keep: &[bool],

@@ -68,6 +68,12 @@ pub struct GraphParams {
     /// Fitted walls whose ridge points scatter more than this many pixels (RMS) from their
     /// line are rejected.
     pub max_residual_px: f64,
+    /// Not a config key: where the walls' vertical faces vanish in the image (the image of
+    /// the table's normal), filled from the `[calibration]` camera form when the config
+    /// loads. Without it a light-table frame's bands give it (see
+    /// [`fit::vanishing_point`]).
+    #[serde(skip)]
+    pub vanishing_point: Option<[f64; 2]>,
 }
 
 impl Default for GraphParams {
@@ -85,6 +91,7 @@ impl Default for GraphParams {
             corner_tol: 0.6,
             gap_len: 3.0,
             max_residual_px: 1.0,
+            vanishing_point: None,
         }
     }
 }
@@ -111,6 +118,12 @@ impl GraphParams {
 /// bright panel (the 3D light-table frames: 14-25; drawn backlit walls of 2-3 px: 43-61).
 const FAINT_WALLS: u8 = 35;
 
+/// A vanishing point estimated this share of the half diagonal or more from the one the walls
+/// were found with has them found again; nearer, only their placement takes it. (A camera
+/// leaning 1° puts the point ~100 px from the principal point at these focal lengths; the
+/// estimate lands within ~10 px of the true point on frames seen straight down.)
+const REESTIMATE_SHARE: f32 = 0.05;
+
 /// The `graph` recipe with its scratch buffers, reused from frame to frame.
 pub struct GraphDetector {
     params: GraphParams,
@@ -127,6 +140,10 @@ pub struct GraphDetector {
     lines: Vec<fit::WallLine>,
     keep: Vec<bool>,
     fit_scratch: fit::FitScratch,
+    /// Band sides of the walls ([`fit::band_sides`]), for the vanishing point.
+    sides: Vec<f32>,
+    /// The frame's walls are faint dark foils (the light-table path runs).
+    faint: bool,
     positions: Vec<[f64; 2]>,
     degree: Vec<u32>,
     ids: Vec<u32>,
@@ -149,6 +166,8 @@ impl GraphDetector {
             lines: Vec::new(),
             keep: Vec::new(),
             fit_scratch: fit::FitScratch::default(),
+            sides: Vec::new(),
+            faint: false,
             positions: Vec::new(),
             degree: Vec::new(),
             ids: Vec::new(),
@@ -227,10 +246,30 @@ impl GraphDetector {
         if w < 2 * d + 3 || h < 2 * d + 3 {
             return det;
         }
-        let bright = self.binarise(gray, d, trace);
-        let thickness = self.clean_and_thin(trace);
-        self.build_graph(thickness, trace);
-        self.fit(gray, bright, thickness, trace);
+        let known = self
+            .params
+            .vanishing_point
+            .map(|[x, y]| [x as f32, y as f32]);
+        let mut point = known.unwrap_or([0.5 * (w as f32 - 1.0), 0.5 * (h as f32 - 1.0)]);
+        let mut bright = self.walls_toward(gray, d, point, trace);
+        // Without a calibration the light table's bands say where their vanishing point is;
+        // a camera leaning away from straight down puts it far from the frame centre, and the
+        // outward step taken from there finds bottom edges wherever "outward" points the
+        // wrong way: then the walls are found again from the point the bands give.
+        if self.faint && known.is_none() {
+            let started = Instant::now();
+            let estimate = self.estimate_vanishing_point(gray, point);
+            trace.time("vanishing_point", started);
+            if let Some(v) = estimate {
+                let half_diagonal = 0.5 * (w as f32).hypot(h as f32);
+                let moved = (v[0] - point[0]).hypot(v[1] - point[1]);
+                point = v;
+                if moved > REESTIMATE_SHARE * half_diagonal {
+                    bright = self.walls_toward(gray, d, point, trace);
+                }
+            }
+        }
+        self.place(bright, point, trace);
         self.collect(&mut det);
         trace.image("walls", || {
             segments_image(det.width, det.height, &det.segments)
@@ -238,9 +277,27 @@ impl GraphDetector {
         det
     }
 
+    /// Binarises, thins, traces and fits the walls of `gray` at ridge distance `d`, with the
+    /// light-table bands' vanishing point at `point`; returns the polarity (`true`: bright
+    /// walls).
+    fn walls_toward(
+        &mut self,
+        gray: &GrayImage,
+        d: usize,
+        point: [f32; 2],
+        trace: &mut Trace,
+    ) -> bool {
+        let bright = self.binarise(gray, d, point, trace);
+        let thickness = self.clean_and_thin(trace);
+        self.build_graph(thickness, trace);
+        self.fit(gray, bright, thickness, point, trace);
+        bright
+    }
+
     /// Ridge response at distance `d` in the polarity the frame votes for, raised in dim
-    /// regions, thresholded into `self.binary`. Returns the polarity (`true`: bright walls).
-    fn binarise(&mut self, gray: &GrayImage, d: usize, trace: &mut Trace) -> bool {
+    /// regions, thresholded into `self.binary`; faint dark walls (`self.faint`) also get the
+    /// outward step away from `point`. Returns the polarity (`true`: bright walls).
+    fn binarise(&mut self, gray: &GrayImage, d: usize, point: [f32; 2], trace: &mut Trace) -> bool {
         let started = Instant::now();
         let p = &self.params;
         let (w, h) = (gray.width() as usize, gray.height() as usize);
@@ -256,9 +313,9 @@ impl GraphDetector {
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
         // Faint dark walls (foils on a light table, whose Otsu split of the ridge response
         // lies far below that of drawn or thick walls) get the top edges of their bands too.
-        if !bright && ridge::otsu_nonzero(&self.response) < FAINT_WALLS {
-            let centre = [0.5 * (w as f32 - 1.0), 0.5 * (h as f32 - 1.0)];
-            ridge::add_outward_step(&self.smoothed, w, h, d, centre, &mut self.response);
+        self.faint = !bright && ridge::otsu_nonzero(&self.response) < FAINT_WALLS;
+        if self.faint {
+            ridge::add_outward_step(&self.smoothed, w, h, d, point, &mut self.response);
         }
         // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
         let noise = ridge::noise_sigma(&self.smoothed, w, h);
@@ -308,9 +365,16 @@ impl GraphDetector {
         trace.time("graph", started);
     }
 
-    /// Fits every wall of `self.topo` on the grey-level ridge, keeps the walls that fit
-    /// (`self.keep`) and places the nodes at the intersections of their walls.
-    fn fit(&mut self, gray: &GrayImage, bright: bool, thickness: f32, trace: &mut Trace) {
+    /// Fits every wall of `self.topo` on the grey-level ridge (the outer edges of dark runs
+    /// taken on the side away from `point`) and keeps the walls that fit (`self.keep`).
+    fn fit(
+        &mut self,
+        gray: &GrayImage,
+        bright: bool,
+        thickness: f32,
+        point: [f32; 2],
+        trace: &mut Trace,
+    ) {
         let started = Instant::now();
         let p = &self.params;
         let fit_params = fit::FitParams {
@@ -321,14 +385,10 @@ impl GraphDetector {
             // it scales with the walls.
             max_seam: ((0.8 * thickness) as usize).max(2),
         };
-        let centre = [
-            0.5 * (gray.width() as f32 - 1.0),
-            0.5 * (gray.height() as f32 - 1.0),
-        ];
         fit::fit_walls(
             gray,
             bright,
-            centre,
+            point,
             &self.topo,
             &fit_params,
             &mut self.lines,
@@ -342,16 +402,67 @@ impl GraphDetector {
                 .zip(&self.topo.walls)
                 .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
         );
-        let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
+        trace.time("fit", started);
+    }
+
+    /// The vanishing point of the light-table bands that the accepted walls show, with
+    /// profiles reaching half the median wall (4 to 12 px: inside the cells, past the foil).
+    fn estimate_vanishing_point(&mut self, gray: &GrayImage, start: [f32; 2]) -> Option<[f32; 2]> {
+        let topo = &self.topo;
+        self.lengths.clear();
+        self.lengths
+            .extend(
+                topo.walls
+                    .iter()
+                    .zip(&self.keep)
+                    .filter(|(_, k)| **k)
+                    .map(|(w, _)| {
+                        let (a, b) = (topo.nodes[w.a as usize], topo.nodes[w.b as usize]);
+                        (b.x - a.x).hypot(b.y - a.y) as f64
+                    }),
+            );
+        if self.lengths.is_empty() {
+            return None;
+        }
+        let mid = self.lengths.len() / 2;
+        let median = *self
+            .lengths
+            .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
+            .1;
+        let reach = (0.5 * median).clamp(4.0, 12.0) as usize;
+        fit::band_sides(
+            gray,
+            &self.lines,
+            &self.keep,
+            reach,
+            &mut self.sides,
+            &mut self.fit_scratch,
+        );
+        fit::vanishing_point(
+            &self.lines,
+            &self.keep,
+            &self.sides,
+            start,
+            &mut self.fit_scratch,
+        )
+    }
+
+    /// Moves the accepted walls off the bands of inner face (toward `point` on a light
+    /// table, see [`fit::place_on_top_edges`]) and places the nodes at the intersections of
+    /// their walls.
+    fn place(&mut self, bright: bool, point: [f32; 2], trace: &mut Trace) {
+        let started = Instant::now();
+        let (w, h) = (self.binary.width() as f32, self.binary.height() as f32);
+        let reach = 0.5 * w.hypot(h);
         // Faint dark foils on a light table are placed by their outer edges; any other walls
         // by the band that their widths show, if any.
-        let mut moved = fit::correct_band_pull(&mut self.lines, &self.keep, centre, reach) != 0.0;
+        let mut moved = fit::correct_band_pull(&mut self.lines, &self.keep, point, reach) != 0.0;
         if !moved && !bright {
-            moved = fit::place_on_top_edges(&mut self.lines, &self.keep, centre, reach) != 0.0;
+            moved = fit::place_on_top_edges(&mut self.lines, &self.keep, point, reach) != 0.0;
         }
         // Bands too faint to join the ridge still pull it toward the centre.
         if !moved {
-            fit::correct_face_pull(&mut self.lines, &self.keep, centre, reach);
+            fit::correct_face_pull(&mut self.lines, &self.keep, point, reach);
         }
         fit::place_nodes(
             &self.topo,
@@ -360,7 +471,7 @@ impl GraphDetector {
             &mut self.positions,
             &mut self.fit_scratch,
         );
-        trace.time("fit", started);
+        trace.time("place", started);
     }
 
     /// Puts the nodes with at least one accepted wall, renumbered densely, and the accepted
@@ -447,10 +558,16 @@ mod tests {
             height: gray.height(),
             ..Detection::default()
         };
-        let bright = g.binarise(gray, g.params.ridge_radius_px as usize, trace);
+        let centre = [
+            0.5 * (gray.width() as f32 - 1.0),
+            0.5 * (gray.height() as f32 - 1.0),
+        ];
+        let d = g.params.ridge_radius_px as usize;
+        let bright = g.binarise(gray, d, centre, trace);
         let thickness = g.clean_and_thin(trace);
         g.build_graph(thickness, trace);
-        g.fit(gray, bright, thickness, trace);
+        g.fit(gray, bright, thickness, centre, trace);
+        g.place(bright, centre, trace);
         g.collect(&mut det);
         (g, bright, thickness, det)
     }

@@ -266,24 +266,7 @@ pub fn write(dir: &Path, seed: u64, size: [u32; 2]) -> anyhow::Result<Written> {
         "nodes": nodes,
     }))?;
     std::fs::write(dir.join("truth.json"), text)?;
-    // Only the camera form's keys, as `honeycombd calibrate` writes them.
-    #[derive(Serialize)]
-    struct Section {
-        block_height_mm: f64,
-        camera: Camera,
-        table: Pose,
-    }
-    #[derive(Serialize)]
-    struct Wrapper {
-        calibration: Section,
-    }
-    let toml = toml::to_string(&Wrapper {
-        calibration: Section {
-            block_height_mm: scene.block_height_mm,
-            camera: scene.camera,
-            table: scene.table,
-        },
-    })?;
+    let toml = scene3d::calibration_toml(&view, scene.block_height_mm)?;
     std::fs::write(
         dir.join("camera.toml"),
         format!(

@@ -864,6 +864,51 @@ fn make_truth(
     })
 }
 
+/// The `[calibration]` section of the camera form (only its keys, as `honeycombd calibrate`
+/// writes them) for a block of `block_height_mm` seen through `view`: the true camera of a
+/// frame, for `--config`.
+pub fn calibration_toml(view: &View, block_height_mm: f64) -> anyhow::Result<String> {
+    #[derive(Serialize)]
+    struct Section {
+        block_height_mm: f64,
+        camera: Camera,
+        table: Pose,
+    }
+    #[derive(Serialize)]
+    struct Wrapper {
+        calibration: Section,
+    }
+    Ok(toml::to_string(&Wrapper {
+        calibration: Section {
+            block_height_mm,
+            camera: view.camera,
+            table: view.pose,
+        },
+    })?)
+}
+
+/// [`calibration_toml`] of the camera and block that a 3D preset's truth records.
+pub fn truth_calibration_toml(truth: &Truth) -> anyhow::Result<String> {
+    let view: ViewRecord = serde_json::from_value(truth.params["camera"].clone())?;
+    let top = truth.params["top_z_mm"]
+        .as_f64()
+        .ok_or_else(|| anyhow::anyhow!("truth params: no top_z_mm"))?;
+    calibration_toml(
+        &View {
+            camera: view.camera,
+            pose: view.pose,
+        },
+        -top,
+    )
+}
+
+/// A [`View`] as the truth's `params` hold it.
+#[derive(serde::Deserialize)]
+struct ViewRecord {
+    camera: Camera,
+    pose: Pose,
+}
+
 /// Renders small white horizontal discs of `radius_mm` at table-frame `points` on black,
 /// through `view`, with the renderer's own rays and pixel sampling: the check that what is
 /// cast lands where [`View::project`] says.
