@@ -18,8 +18,12 @@ use honeycombd::tools::truth::Truth;
 use std::collections::HashMap;
 
 fn new_map() -> BlockMap {
+    map_with(&MapConfig::default())
+}
+
+fn map_with(config: &MapConfig) -> BlockMap {
     let mapping = Mapping::new(&CalibrationConfig::default()).expect("default calibration");
-    BlockMap::new(&MapConfig::default(), SharedMapping::new(mapping))
+    BlockMap::new(config, SharedMapping::new(mapping))
 }
 
 fn detect(det: &mut dyn Detect, block: &mut Block, scene: &Scene) -> (Detection, Truth) {
@@ -353,12 +357,40 @@ fn main() {
     // Versions, moved, added and removed nodes, and change body bytes after frame 100.
     let mut settled = (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut published = WireMap::default();
+    let mut moves_by_node: HashMap<u32, (u32, honeycombd::map::MapNode)> = HashMap::new();
+    // The same frames through maps with other move tests: versions and change bytes after
+    // frame 100 (0 standard errors: the fixed tolerance alone).
+    let mut by_errors: Vec<(f64, BlockMap, WireMap, usize, usize)> = [0.0, 3.0, 4.0, 5.0]
+        .into_iter()
+        .map(|k| {
+            let config = MapConfig {
+                move_standard_errors: k,
+                ..MapConfig::default()
+            };
+            (k, map_with(&config), WireMap::default(), 0, 0)
+        })
+        .collect();
     for i in 0..id_frames {
         let (d, t) = detect(&mut *det, &mut block, &noisy(1000 + i));
+        for (_, other, wire, versions, bytes) in &mut by_errors {
+            if let Some(update) = other.observe(&d).update {
+                let next = WireMap::from_snapshot(&update.snapshot);
+                if i >= 100 && update.delta.is_some() {
+                    *versions += 1;
+                    *bytes += mapwire::encode_change(&WireChange::between(wire, &next))
+                        .expect("sorted")
+                        .len();
+                }
+                *wire = next;
+            }
+        }
         if let Some(update) = map.observe(&d).update {
             let wire = WireMap::from_snapshot(&update.snapshot);
             // Past the first 100 frames the map has settled: what a still block costs.
             if let (true, Some(delta)) = (i >= 100, &update.delta) {
+                for n in &delta.moved_nodes {
+                    moves_by_node.entry(n.id).or_insert((0, *n)).0 += 1;
+                }
                 settled.0 += 1;
                 settled.1 += delta.moved_nodes.len();
                 settled.2 += delta.added_nodes.len();
@@ -400,6 +432,19 @@ fn main() {
         settled.4,
         settled.4 as f64 / id_frames.saturating_sub(100).max(1) as f64
     );
+    let mut most: Vec<_> = moves_by_node.values().collect();
+    most.sort_by_key(|m| std::cmp::Reverse(m.0));
+    println!("  nodes moved: {}; most often:", most.len());
+    for (count, n) in most.iter().take(12) {
+        let now = map.snapshot().nodes.iter().find(|m| m.id == n.id);
+        println!("    {count} times: {n:?} now {now:?}");
+    }
+    for (k, _, _, versions, bytes) in &by_errors {
+        println!(
+            "  move_standard_errors {k}: {versions} versions, change bodies {bytes} bytes ({:.1} a frame)",
+            *bytes as f64 / id_frames.saturating_sub(100).max(1) as f64
+        );
+    }
 
     println!("\na gantry over 30 % of the view sweeping across (paper 1, 60 frames):");
     let mut map = new_map();
@@ -415,10 +460,35 @@ fn main() {
         let (d, _) = detect(
             &mut *det,
             &mut block,
-            &occluder_sweep(3000 + i, 60, w, h, 0.3),
+            &Scene {
+                frame: 3000 + i,
+                ..occluder_sweep(i, 60, w, h, 0.3)
+            },
         );
         let seen = map.observe(&d);
         *statuses.entry(format!("{:?}", seen.status)).or_default() += 1;
+        let occluder = occluder_sweep(i, 60, w, h, 0.3).occluder;
+        for n in seen
+            .update
+            .iter()
+            .flat_map(|u| u.delta.iter())
+            .flat_map(|d| &d.added_nodes)
+        {
+            let near = truth
+                .nodes
+                .iter()
+                .map(|t| (t.x - n.x_px).hypot(t.y - n.y_px))
+                .fold(f64::INFINITY, f64::min);
+            println!("  sweep frame {i}: added {n:?}, nearest truth node {near:.2} px, occluder {occluder:?}");
+        }
+        for id in seen
+            .update
+            .iter()
+            .flat_map(|u| u.delta.iter())
+            .flat_map(|d| &d.removed_nodes)
+        {
+            println!("  sweep frame {i}: removed {id}");
+        }
     }
     let after = map.snapshot().clone();
     let ids_after = ids_by_truth(&after, &truth);
@@ -435,6 +505,40 @@ fn main() {
         before.map_id,
         after.map_id
     );
+
+    println!("\nthe block nudged by (3, 2) px (0.36 mm) after the sweep (paper 1):");
+    let settled_map = map.snapshot().clone();
+    for i in 0..6 {
+        let scene = Scene {
+            frame: 4000 + i,
+            shift_px: [3.0, 2.0],
+            ..Scene::default()
+        };
+        let (d, _) = detect(&mut *det, &mut block, &scene);
+        let seen = map.observe(&d);
+        let moved = seen
+            .update
+            .as_ref()
+            .and_then(|u| u.delta.as_ref())
+            .map_or(0, |d| d.moved_nodes.len());
+        let mut shifts: Vec<f64> = map
+            .snapshot()
+            .nodes
+            .iter()
+            .filter_map(|n| {
+                let b = settled_map.nodes.iter().find(|m| m.id == n.id)?;
+                Some((n.x_px - b.x_px - 3.0).hypot(n.y_px - b.y_px - 2.0))
+            })
+            .collect();
+        shifts.sort_by(f64::total_cmp);
+        let within = shifts.iter().filter(|&&s| s < 0.5).count();
+        println!(
+            "frame {i}: {:?}, version {}, nodes moved {moved}, published nodes within 0.5 px of the nudge {within} of {}",
+            seen.status,
+            map.snapshot().version,
+            shifts.len()
+        );
+    }
 
     println!(
         "\nconfidence (min_confidence {}):",

@@ -104,7 +104,11 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
     // A gantry over 30 % of the view sweeps across: every node is hidden for a while.
     let sweep = 8;
     for i in 0..sweep {
-        let (d, _) = frame(&mut block, &occluder_sweep(100 + i, sweep, w, h, 0.3));
+        let scene = Scene {
+            frame: 100 + i,
+            ..occluder_sweep(i, sweep, w, h, 0.3)
+        };
+        let (d, _) = frame(&mut block, &scene);
         let seen = map.observe(&d);
         assert_eq!(
             seen.status,
@@ -117,19 +121,15 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
     map.observe(&d);
     let after = map.snapshot().clone();
     assert_eq!(after.map_id, before.map_id);
-    // No node lost, none duplicated, none made up: nodes that joined meanwhile are real
-    // ones at the frame border that the detector sees only now and then.
+    // No node lost, none duplicated, none made up, none added: a junction the frame border
+    // cuts through, found in some frames only, stays out of the map.
     let ids_after = ids_by_truth(&after, &truth);
     for (t, id) in &ids_before {
         assert_eq!(ids_after.get(t), Some(id), "truth node {t} changed its id");
     }
     let score = eval::score(&after.as_detection(w, h), &truth);
     assert_eq!(score.nodes_false, 0, "{:?}", score.metrics());
-    assert!(
-        after.nodes.len() - before.nodes.len() <= 3,
-        "{} joined",
-        after.nodes.len() - before.nodes.len()
-    );
+    assert_eq!(after.nodes.len(), before.nodes.len());
     // Away from the border, where every wall of a node is in the view, nodes stay put.
     let inside = |n: &&honeycombd::map::MapNode| {
         n.x_px > 30.0

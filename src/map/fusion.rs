@@ -7,8 +7,22 @@
 //! nearest track within 0.3 wall lengths of its shifted position, one node per track. A node
 //! that matches nothing and lies farther than that from every track starts a new tentative
 //! track; one that lost its track to a nearer node starts nothing, so a node is never
-//! duplicated. A tentative track missed in one frame is dropped (it was noise, or the edge of
-//! something passing over the block); a confirmed one is never dropped, only aged.
+//! duplicated. A tentative track is confirmed (gets an id) when it was seen in the last
+//! `confirm_frames` frames in a row and in [`CONFIRM_SHARE`] of the frames since it was
+//! first seen: a node at the frame border that the detector finds in some frames and not in
+//! others (its walls cut by the border) stays tentative however often it comes three times
+//! in a row. One not seen for [`FORGET_FRAMES`] frames is dropped (it was noise, or the edge
+//! of something passing over the block); a confirmed one is never dropped, only aged.
+//!
+//! Each track knows how well its fused position is known: the standard error of its robust
+//! mean, from the scatter of the views it averages. While its ring of observations fills,
+//! every view makes the position better; once full, a new view only replaces an old one, and
+//! the fused position wanders by about that standard error with nothing learnt (the map
+//! publishes a settled node's move only beyond it). When the frame's shift against the
+//! tracks is more than [`NUDGE_PX`] for `confirm_frames` frames in a row, the block was
+//! nudged: every track's older views move by that shift, so the fused positions follow at
+//! once (a robust mean would resist until half its ring had the new place), the hidden
+//! nodes with the rest, and no ring loses what it knows.
 
 use crate::recipe::detection::Detection;
 
@@ -16,6 +30,18 @@ const NONE: u32 = u32::MAX;
 
 /// Wall ends this close to the frame border are where the border cuts a wall.
 const BORDER_CUT_PX: f64 = 4.0;
+
+/// The share of the frames since a tentative track was first seen that must have seen it
+/// before it is confirmed.
+const CONFIRM_SHARE: f64 = 0.8;
+
+/// A tentative track unseen for this many frames is dropped.
+const FORGET_FRAMES: u64 = 60;
+
+/// A frame shifted against the tracks by more than this (the median of its nodes' offsets,
+/// whose noise is hundredths of a pixel) is of a nudged block, once `confirm_frames` in a
+/// row are.
+const NUDGE_PX: f64 = 0.25;
 
 /// The matching radii, as shares of the typical wall length.
 const COARSE_RADIUS: f64 = 0.5;
@@ -114,9 +140,16 @@ pub(super) struct Track {
     ring: Vec<Observation>,
     next: usize,
     pub fused: [f64; 2],
+    /// The ring is full: from now on a view only replaces an older one.
+    pub settled: bool,
+    /// Standard error of `fused`, pixels (the scatter of its views over their root count;
+    /// infinite with fewer than three).
+    pub standard_error_px: f64,
     pub seen: u32,
     streak: u32,
     pub last_frame: u64,
+    /// The frame it was first seen in.
+    first_frame: u64,
     /// Frames in a row that saw every neighbour of the node but not the node.
     contradicted: u32,
     /// Observed degrees up to 2 (at the frame border), 3, and 4 or more.
@@ -124,6 +157,12 @@ pub(super) struct Track {
 }
 
 impl Track {
+    fn fuse_views(&mut self, scratch: &mut Vec<f64>) {
+        let fused = robust_mean(&self.ring, scratch);
+        self.fused = fused.pos;
+        self.standard_error_px = fused.standard_error_px;
+    }
+
     /// The degree observed most often.
     pub fn degree(&self) -> u8 {
         let best = (0..3).max_by_key(|&i| (self.degrees[i], i)).unwrap_or(1);
@@ -173,6 +212,11 @@ pub(super) struct Fusion {
     pub frames: u64,
     /// Typical wall length, pixels (0 before the first frame).
     pub wall_px: f64,
+    /// The last registered frame's shift against the tracks.
+    shift_px: [f64; 2],
+    /// The shifts of the frames in a row shifted by more than [`NUDGE_PX`], summed, and how
+    /// many.
+    nudge: ([f64; 2], u32),
     observations: usize,
     confirm_frames: u32,
     remove_frames: u32,
@@ -200,6 +244,8 @@ impl Fusion {
             next_id: 0,
             frames: 0,
             wall_px: 0.0,
+            shift_px: [0.0, 0.0],
+            nudge: ([0.0, 0.0], 0),
             observations: observations.max(1),
             confirm_frames: confirm_frames.max(1),
             remove_frames: remove_frames.max(1),
@@ -237,6 +283,7 @@ impl Fusion {
             ..Registration::default()
         };
         let (coarse, fine) = self.radii(frame);
+        self.shift_px = [0.0, 0.0];
         if self.tracks.is_empty() || n == 0 || coarse <= 0.0 {
             return reg;
         }
@@ -252,6 +299,7 @@ impl Fusion {
         }
         if self.dx.len() >= 3 {
             reg.shift_px = [median(&mut self.dx), median(&mut self.dy)];
+            self.shift_px = reg.shift_px;
         }
         self.claim.clear();
         self.claim.resize(self.tracks.len(), (NONE, f64::INFINITY));
@@ -293,9 +341,12 @@ impl Fusion {
                     ring: Vec::with_capacity(self.observations),
                     next: 0,
                     fused: frame.pos[i],
+                    settled: false,
+                    standard_error_px: f64::INFINITY,
                     seen: 0,
                     streak: 0,
                     last_frame: 0,
+                    first_frame: now,
                     contradicted: 0,
                     degrees: [0; 3],
                 });
@@ -309,6 +360,7 @@ impl Fusion {
             let seen = Observation {
                 pos: frame.pos[i],
                 degree: frame.degree[i].min(3),
+                frame: now,
             };
             if track.ring.len() < self.observations {
                 track.ring.push(seen);
@@ -324,8 +376,10 @@ impl Fusion {
             track.seen += 1;
             track.last_frame = now;
             track.degrees[(frame.degree[i].clamp(2, 4) - 2) as usize] += 1;
-            track.fused = robust_mean(&track.ring, &mut self.robust);
+            track.fuse_views(&mut self.robust);
+            track.settled = track.ring.len() == self.observations;
         }
+        self.follow_nudge(now);
         for &(a, b) in &frame.walls {
             let (ta, tb) = (self.assigned[a as usize], self.assigned[b as usize]);
             if ta == NONE || tb == NONE || ta == tb {
@@ -351,13 +405,18 @@ impl Fusion {
             wall.last_frame = now;
         }
         self.remove_contradicted(now);
-        // A tentative track or wall must be seen in every frame until it is confirmed.
+        // A tentative wall must be seen in every frame until it is confirmed.
         self.tracks
-            .retain(|t| t.id.is_some() || t.last_frame == now);
+            .retain(|t| t.id.is_some() || now - t.last_frame < FORGET_FRAMES);
         self.walls
             .retain(|_, w| w.ids.is_some() || w.last_frame == now);
         for track in &mut self.tracks {
-            if track.id.is_none() && track.streak >= self.confirm_frames {
+            let frames = (now - track.first_frame + 1) as f64;
+            if track.id.is_none()
+                && track.last_frame == now
+                && track.streak >= self.confirm_frames
+                && f64::from(track.seen) >= CONFIRM_SHARE * frames
+            {
                 track.id = Some(self.next_id);
                 self.id_of_key.insert(track.key, self.next_id);
                 self.next_id += 1;
@@ -374,6 +433,30 @@ impl Fusion {
 }
 
 impl Fusion {
+    /// Moves every track's views from before a nudge of the block by the nudge, once
+    /// `confirm_frames` frames in a row were shifted by more than [`NUDGE_PX`].
+    fn follow_nudge(&mut self, now: u64) {
+        let [dx, dy] = self.shift_px;
+        if dx.hypot(dy) <= NUDGE_PX {
+            self.nudge = ([0.0, 0.0], 0);
+            return;
+        }
+        let ([sx, sy], frames) = self.nudge;
+        self.nudge = ([sx + dx, sy + dy], frames + 1);
+        if self.nudge.1 < self.confirm_frames {
+            return;
+        }
+        let ([sx, sy], frames) = std::mem::take(&mut self.nudge);
+        let by = [sx / f64::from(frames), sy / f64::from(frames)];
+        let since = now + 1 - u64::from(frames);
+        for track in &mut self.tracks {
+            for view in track.ring.iter_mut().filter(|v| v.frame < since) {
+                view.pos = [view.pos[0] + by[0], view.pos[1] + by[1]];
+            }
+            track.fuse_views(&mut self.robust);
+        }
+    }
+
     /// Counts, for every confirmed node and wall the frame `now` did not see, whether it
     /// saw what is around it, and removes those contradicted in `remove_frames` frames in a
     /// row. A node is contradicted when the frame saw every node it shares a wall with but
@@ -457,6 +540,8 @@ fn median(values: &mut [f64]) -> f64 {
 #[derive(Debug, Clone, Copy)]
 struct Observation {
     pos: [f64; 2],
+    /// The frame that saw it.
+    frame: u64,
     /// Walls the frame saw meeting there, capped at 3.
     degree: u8,
 }
@@ -465,15 +550,22 @@ struct Observation {
 /// alone.
 const COMPLETE_VIEWS: usize = 3;
 
+/// A track's position from its ring, and how well it is known.
+struct Fused {
+    pos: [f64; 2],
+    /// Infinite with fewer than three views.
+    standard_error_px: f64,
+}
+
 /// The fused position of a track: the mean of its most complete views within three median
-/// distances of their median point.
+/// distances of their median point, with its standard error from the scatter of them all.
 ///
 /// A node seen with fewer walls than it has (the frame border or something over the block
 /// cuts them) is placed where the walls it kept end, pixels off the junction, and always the
 /// same pixels for a block lying still, so averaging does not remove it: once the ring holds
 /// [`COMPLETE_VIEWS`] views of the highest degree, the views of lower degree are left out.
 /// Among those, the median limit keeps a false match from pulling the node.
-fn robust_mean(ring: &[Observation], scratch: &mut Vec<f64>) -> [f64; 2] {
+fn robust_mean(ring: &[Observation], scratch: &mut Vec<f64>) -> Fused {
     let best = (1..=3u8)
         .rev()
         .find(|&d| ring.iter().filter(|o| o.degree >= d).count() >= COMPLETE_VIEWS)
@@ -482,7 +574,10 @@ fn robust_mean(ring: &[Observation], scratch: &mut Vec<f64>) -> [f64; 2] {
     let count = views().count();
     if count < 3 {
         let s = views().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
-        return [s[0] / count as f64, s[1] / count as f64];
+        return Fused {
+            pos: [s[0] / count as f64, s[1] / count as f64],
+            standard_error_px: f64::INFINITY,
+        };
     }
     scratch.clear();
     scratch.extend(views().map(|p| p[0]));
@@ -493,15 +588,25 @@ fn robust_mean(ring: &[Observation], scratch: &mut Vec<f64>) -> [f64; 2] {
     scratch.clear();
     scratch.extend(views().map(|p| (p[0] - mx).hypot(p[1] - my)));
     // The floor keeps identical observations (a noiseless source) from excluding each other.
-    let limit = (3.0 * median(scratch)).max(0.05);
+    let limit_px = (3.0 * median(scratch)).max(0.05);
     let (mut s, mut n) = ([0.0, 0.0], 0.0);
     for p in views() {
-        if (p[0] - mx).hypot(p[1] - my) <= limit {
+        if (p[0] - mx).hypot(p[1] - my) <= limit_px {
             s = [s[0] + p[0], s[1] + p[1]];
             n += 1.0;
         }
     }
-    [s[0] / n, s[1] / n]
+    let pos = [s[0] / n, s[1] / n];
+    // From all the views, those the limit left out too: a node the detector puts at two
+    // places by turns wanders between them as the ring turns over, and that is noise.
+    let scatter2: f64 = views()
+        .map(|p| (p[0] - pos[0]).powi(2) + (p[1] - pos[1]).powi(2))
+        .sum();
+    let views = count as f64;
+    Fused {
+        pos,
+        standard_error_px: (scatter2 / (views * (views - 1.0))).sqrt(),
+    }
 }
 
 /// Track positions bucketed in square cells, for nearest-track queries within a cell size.

@@ -4,9 +4,13 @@
 //! [`MapUpdate`]), which the serial link delivers and the operator's view draws.
 //!
 //! A new version is published only when the map changed in a way the controller must know:
-//! a node or wall added or removed, or a node moved by more than the tolerance from where the
-//! last version put it. With the default tolerance (0.01 mm, the wire's unit) a block lying
-//! still costs a few nodes a frame: the last-N mean of some of them drifts by a unit.
+//! a node or wall added or removed, or a node moved farther from where the last version put
+//! it than its fused position's noise explains. While a node's ring of observations fills,
+//! each view makes its position better and the published node follows it to within
+//! `move_tolerance_mm` (0.01 mm, the wire's unit). Once the ring is full, the last-N mean
+//! only wanders by its standard error: a move goes out only beyond `move_standard_errors` of
+//! them (and the tolerance), so a block lying still goes quiet once the fusion settles. A
+//! block nudged goes out at once: the tracks follow the frames' shift ([`fusion`]).
 //!
 //! [`BlockMap`] makes the versions: each frame in order, with its [`Confidence`]
 //! ([`confidence`]), is either fused into the map's tracks ([`fusion`]), or flagged and left
@@ -99,8 +103,12 @@ pub struct MapConfig {
     pub observations: u32,
     /// Frames in a row that must see a new node or wall before it joins the map.
     pub confirm_frames: u32,
-    /// A published node is sent again when its fused position moved farther than this, mm.
+    /// A published node is sent again only when its fused position moved farther than
+    /// this, mm.
     pub move_tolerance_mm: f64,
+    /// ... and, once its ring of observations is full, farther than this many standard
+    /// errors of the fused position (what its noise explains).
+    pub move_standard_errors: f64,
     /// Frames in a row that must see every neighbour of a node but not the node (both ends
     /// of a wall but not the wall) before it is removed from the map.
     pub remove_frames: u32,
@@ -123,6 +131,7 @@ impl Default for MapConfig {
             // The wire's unit: a coarser tolerance leaves the published nodes where the
             // first frames put them, up to the tolerance off the fused position.
             move_tolerance_mm: 0.01,
+            move_standard_errors: 6.0,
             remove_frames: 60,
             new_map_distance_mm: 1.0,
             new_map_frames: 5,
@@ -137,6 +146,12 @@ impl MapConfig {
         check_range("observations", self.observations, 1, 1000)?;
         check_range("confirm_frames", self.confirm_frames, 1, 1000)?;
         check_range("move_tolerance_mm", self.move_tolerance_mm, 0.0, 100.0)?;
+        check_range(
+            "move_standard_errors",
+            self.move_standard_errors,
+            0.0,
+            1000.0,
+        )?;
         check_range("remove_frames", self.remove_frames, 1, 100_000)?;
         check_range(
             "new_map_distance_mm",
@@ -304,10 +319,13 @@ impl BlockMap {
     }
 
     /// Brings `current` up to date with the main tracks; a new version when a node or wall
-    /// joined or left, or a node moved by more than the tolerance.
+    /// joined or left, or a node moved by more than its noise explains.
     fn publish(&mut self, mapping: &Mapping) -> Option<MapUpdate> {
         let now = self.main.frames;
-        let tolerance = self.config.move_tolerance_mm;
+        let (floor, errors) = (
+            self.config.move_tolerance_mm,
+            self.config.move_standard_errors,
+        );
         let snapshot = Arc::make_mut(&mut self.current);
         let mut delta = MapDelta {
             map_id: snapshot.map_id,
@@ -350,7 +368,16 @@ impl BlockMap {
                 Ok(i) => {
                     let old = &mut snapshot.nodes[i];
                     (old.seen, old.age_frames) = (node.seen, node.age_frames);
-                    if (x_mm - old.x_mm).hypot(y_mm - old.y_mm) > tolerance {
+                    let moved = (x_mm - old.x_mm).hypot(y_mm - old.y_mm);
+                    // In mm, so a new block height moves the nodes too; the noise is in
+                    // pixels, scaled where the node is.
+                    let explained = || {
+                        let noise_px = errors * track.standard_error_px;
+                        let (nx, ny) = to_mm(mapping, [track.fused[0] + noise_px, track.fused[1]]);
+                        (nx - x_mm).hypot(ny - y_mm)
+                    };
+                    let settled = track.settled && track.standard_error_px.is_finite();
+                    if moved > floor && !(settled && moved <= explained()) {
                         *old = node;
                         delta.moved_nodes.push(node);
                     }
@@ -447,11 +474,24 @@ mod tests {
         extra: &[[f64; 2]],
         extra_walls: &[(u32, u32)],
     ) -> Detection {
+        lattice(i, 0.2, [0.0, 0.0], hidden, extra, extra_walls)
+    }
+
+    /// [`frame`] with the nodes jittered uniformly over `jitter` px and the block shifted.
+    fn lattice(
+        i: u64,
+        jitter: f64,
+        shift: [f64; 2],
+        hidden: Option<[f64; 4]>,
+        extra: &[[f64; 2]],
+        extra_walls: &[(u32, u32)],
+    ) -> Detection {
         let (cols, rows) = (20u32, 15u32);
         let at = |r: u32, c: u32| r * cols + c;
+        let spread = jitter;
         let jitter = |k: u32, axis: u64| {
             let h = (u64::from(k) * 0x9e37_79b9 + i * 0x85eb_ca6b + axis * 0xc2b2_ae35) % 1000;
-            (h as f64 / 1000.0 - 0.5) * 0.2
+            (h as f64 / 1000.0 - 0.5) * spread
         };
         let mut nodes = Vec::new();
         for r in 0..rows {
@@ -459,8 +499,8 @@ mod tests {
                 let k = at(r, c);
                 nodes.push(Node {
                     id: k,
-                    x: 30.0 + 30.0 * f64::from(c) + jitter(k, 0),
-                    y: 30.0 + 30.0 * f64::from(r) + jitter(k, 1),
+                    x: 30.0 + 30.0 * f64::from(c) + jitter(k, 0) + shift[0],
+                    y: 30.0 + 30.0 * f64::from(r) + jitter(k, 1) + shift[1],
                     degree: 0,
                     x_mm: None,
                     y_mm: None,
@@ -592,6 +632,55 @@ mod tests {
         for n in &end.nodes {
             let before = start.nodes.iter().find(|m| m.id == n.id).unwrap();
             assert!((n.x_px - before.x_px).hypot(n.y_px - before.y_px) < 0.3);
+        }
+    }
+
+    #[test]
+    fn a_still_block_goes_quiet_once_settled_and_a_nudged_one_goes_out_at_once() {
+        let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
+        // Nodes scattered over 1 px (0.1 mm) from frame to frame, as a noisy detector does.
+        let still = |i| lattice(i, 1.0, [0.0, 0.0], None, &[], &[]);
+        let versions_after_settling = |config: &MapConfig| {
+            let mut map = BlockMap::new(config, mapping.clone());
+            let late = (0..120)
+                .filter(|&i| map.observe(&still(i)).update.is_some() && i >= 40)
+                .count();
+            (map, late)
+        };
+        let fixed = MapConfig {
+            min_confidence: 0.0,
+            move_standard_errors: 0.0,
+            ..MapConfig::default()
+        };
+        // The tolerance alone: the last-30 mean keeps wandering past 0.01 mm.
+        let (_, chatty) = versions_after_settling(&fixed);
+        assert!(chatty > 40, "{chatty}");
+        let (mut map, quiet) = versions_after_settling(&MapConfig {
+            move_standard_errors: MapConfig::default().move_standard_errors,
+            ..fixed
+        });
+        assert_eq!(quiet, 0);
+        let before = map.snapshot().clone();
+        // Every node but the corner with one wall.
+        assert_eq!(before.nodes.len(), 299);
+        // Nudged by 0.22 mm: every node goes out in the third frame that sees it there.
+        let shift = [2.0, 1.0];
+        for i in 120..126 {
+            let seen = map.observe(&lattice(i, 1.0, shift, None, &[], &[]));
+            assert_eq!(seen.status, MapStatus::Fused);
+            let moved = seen
+                .update
+                .and_then(|u| u.delta)
+                .map_or(0, |d| d.moved_nodes.len());
+            if i == 122 {
+                assert_eq!(moved, 299, "frame {i}");
+            }
+        }
+        let after = map.snapshot();
+        for (a, b) in before.nodes.iter().zip(&after.nodes) {
+            assert_eq!(a.id, b.id);
+            let off = (b.x_px - a.x_px - shift[0]).hypot(b.y_px - a.y_px - shift[1]);
+            assert!(off < 0.75, "{a:?} {b:?}");
         }
     }
 }
