@@ -290,8 +290,12 @@ impl Fusion {
         self.grid.build(self.tracks.iter().map(|t| t.fused), coarse);
         self.dx.clear();
         self.dy.clear();
+        // How the frame lies against the map is a matter of its confirmed nodes: tentative
+        // tracks (noise, the edges of what passes over the block) linger for a while.
+        let of_map = |t: &Track| t.id.is_some() || self.next_id == 0;
         for p in &frame.pos {
-            if let Some((t, _)) = self.grid.nearest(*p, coarse, &self.tracks) {
+            let nearest = self.grid.nearest(*p, coarse, &self.tracks);
+            if let Some((t, _)) = nearest.filter(|&(t, _)| of_map(&self.tracks[t as usize])) {
                 let q = self.tracks[t as usize].fused;
                 self.dx.push(p[0] - q[0]);
                 self.dy.push(p[1] - q[1]);
@@ -316,7 +320,7 @@ impl Fusion {
         for (t, c) in self.claim.iter().enumerate() {
             if c.0 != NONE {
                 self.assigned[c.0 as usize] = t as u32;
-                reg.matched += 1;
+                reg.matched += usize::from(of_map(&self.tracks[t]));
             }
         }
         reg
