@@ -124,15 +124,25 @@ impl Error {
 struct FormFigures {
     /// The form applied to the true node pixels: the calibration's own error.
     predicted: Error,
+    /// Every node the controller holds, each against the truth junction nearest to where
+    /// the daemon saw it (through the form's pixel): what a knife would be sent to.
+    sent: Error,
+    /// Nodes the controller holds, and those with no truth junction within 0.3 cells.
+    sent_nodes: usize,
+    false_nodes: usize,
     /// The controller's junctions (degree 3): detection, map and link included.
     measured: Error,
-    /// Truth nodes the controller has as junctions (paired through the form's pixel).
+    /// Truth nodes the controller has as junctions.
     matched: usize,
-    /// The controller's nodes of degree 2 paired with a truth junction: at the image border,
-    /// where one of the three walls leaves the image, the node is placed from two.
+    /// The controller's nodes of degree 2 and 1 (at the image border, where walls leave
+    /// the image, a node is placed from the walls in view).
     partial: Error,
     partials: usize,
-    /// Of those, the ones in the image's corners (beyond 80 % of the half diagonal).
+    /// Sent nodes (any degree) by the distance of their truth junction to the image border:
+    /// closer than half a cell (a wall, 0.58 cells long, may leave the image), half a cell
+    /// to one cell, farther.
+    by_border: [(Error, usize); 3],
+    /// Junctions in the image's corners (beyond 80 % of the half diagonal).
     corner_worst: f64,
     corners: usize,
 }
@@ -169,43 +179,55 @@ fn figures(
             (x - n.mm[0]).hypot(y - n.mm[1])
         })
         .collect();
-    // Each controller node back to the pixel the daemon saw it at, through the same form,
-    // and to the truth node there: the pairing cannot depend on how far off the mm are.
-    let seen: Vec<([f64; 2], [f64; 2], u64)> = at_controller
-        .iter()
-        .filter_map(|&(m, degree)| mapping.to_px(m[0], m[1]).map(|(u, v)| ([u, v], m, degree)))
-        .collect();
     let (centre, half_diagonal) = (
         [(size[0] - 1.0) / 2.0, (size[1] - 1.0) / 2.0],
         size[0].hypot(size[1]) / 2.0,
     );
-    let mut measured = Vec::new();
-    let mut partial = Vec::new();
-    let mut corner = Vec::new();
-    for n in nodes {
-        let nearest = seen
-            .iter()
-            .map(|(p, m, degree)| ((p[0] - n.px[0]).hypot(p[1] - n.px[1]), m, *degree))
-            .min_by(|a, b| a.0.total_cmp(&b.0));
-        if let Some((d, m, degree)) = nearest {
-            let e = (m[0] - n.mm[0]).hypot(m[1] - n.mm[1]);
-            if d < 0.3 * cell_px && degree == 2 {
-                partial.push(e);
+    let border_band = |p: [f64; 2]| {
+        let d = p[0]
+            .min(p[1])
+            .min(size[0] - 1.0 - p[0])
+            .min(size[1] - 1.0 - p[1]);
+        usize::from(d >= 0.5 * cell_px) + usize::from(d >= cell_px)
+    };
+    // Each controller node back to the pixel the daemon saw it at, through the same form,
+    // and to the truth node there: the pairing cannot depend on how far off the mm are.
+    let (mut sent, mut measured, mut partial, mut corner) = (vec![], vec![], vec![], vec![]);
+    let mut by_border: [Vec<f64>; 3] = Default::default();
+    let mut false_nodes = 0;
+    for &(m, degree) in at_controller {
+        let nearest = mapping.to_px(m[0], m[1]).and_then(|(u, v)| {
+            nodes
+                .iter()
+                .map(|n| ((n.px[0] - u).hypot(n.px[1] - v), n))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+        });
+        let Some((_, n)) = nearest.filter(|(d, _)| *d < 0.3 * cell_px) else {
+            false_nodes += 1;
+            continue;
+        };
+        let e = (m[0] - n.mm[0]).hypot(m[1] - n.mm[1]);
+        sent.push(e);
+        by_border[border_band(n.px)].push(e);
+        if degree == 3 {
+            measured.push(e);
+            if (n.px[0] - centre[0]).hypot(n.px[1] - centre[1]) > 0.8 * half_diagonal {
+                corner.push(e);
             }
-            if d < 0.3 * cell_px && degree == 3 {
-                measured.push(e);
-                if (n.px[0] - centre[0]).hypot(n.px[1] - centre[1]) > 0.8 * half_diagonal {
-                    corner.push(e);
-                }
-            }
+        } else {
+            partial.push(e);
         }
     }
     FormFigures {
         predicted: Error::of(&predicted),
+        sent: Error::of(&sent),
+        sent_nodes: at_controller.len(),
+        false_nodes,
         measured: Error::of(&measured),
         matched: measured.len(),
         partial: Error::of(&partial),
         partials: partial.len(),
+        by_border: by_border.map(|e| (Error::of(&e), e.len())),
         corner_worst: corner.iter().copied().fold(0.0, f64::max),
         corners: corner.len(),
     }
@@ -388,24 +410,34 @@ fn run_scene(seed: u64, size: &str, dir: &Path) -> SceneFigures {
 }
 
 fn header() -> String {
-    "| seed | size | mm/px | camera mm | tilt ° | k1 | block mm | views | reproj px | nodes \
-     matched | calibrated, predicted: RMS / worst mm | calibrated, at the controller: RMS / worst mm (corners worst) | border nodes of degree 2: RMS / worst mm | true camera: RMS / worst mm | \
+    "| seed | size | mm/px | camera mm | tilt ° | k1 | block mm | views | reproj px | \
+     calibrated, predicted: RMS / worst mm | calibrated, every node sent: RMS / worst mm (sent, \
+     false) | junctions (degree 3): RMS / worst mm (matched / truth; corner nodes: worst) | \
+     degree 1-2: RMS / worst mm (count) | true camera, every node sent: RMS / worst mm | \
      homography: predicted, measured RMS / worst mm | scale: predicted, measured RMS / worst mm |\n\
      |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         .to_string()
 }
 
+fn error(e: Error) -> String {
+    format!("{:.3} / {:.3}", e.rms, e.worst)
+}
+
+/// Every node the controller holds, or that it holds none.
+fn sent(f: &FormFigures) -> String {
+    match f.sent_nodes {
+        0 => "no map at the controller".to_string(),
+        _ => error(f.sent),
+    }
+}
+
 fn row(f: &SceneFigures) -> String {
     let s = &f.scene;
     let g = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
-    let e = |e: Error| format!("{:.3} / {:.3}", e.rms, e.worst);
-    let m = |f: &FormFigures| match f.matched {
-        0 => "no map at the controller".to_string(),
-        _ => e(f.measured),
-    };
+    let c = &f.camera;
     format!(
-        "| {} | {}x{} | {:.3} | {:.0} | {:.1} | {:.3} | {:.1} | {} | {:.3} | {}/{} | {} | {} ({} \
-         corner nodes: {:.3}) | {} ({}) | {} | {}, {} | {}, {} |",
+        "| {} | {}x{} | {:.3} | {:.0} | {:.1} | {:.3} | {:.1} | {} | {:.3} | {} | {} ({}, {}) | \
+         {} ({} / {}; {} corner nodes: {:.3}) | {} ({}) | {} | {}, {} | {}, {} |",
         f.seed,
         g("width"),
         g("height"),
@@ -416,19 +448,47 @@ fn row(f: &SceneFigures) -> String {
         g("block_height_mm"),
         s["view_poses"].as_array().map_or(0, Vec::len),
         f.reprojection_rms_px,
-        f.camera.matched,
+        error(c.predicted),
+        sent(c),
+        c.sent_nodes,
+        c.false_nodes,
+        error(c.measured),
+        c.matched,
         f.truth_nodes,
-        e(f.camera.predicted),
-        m(&f.camera),
-        f.camera.corners,
-        f.camera.corner_worst,
-        e(f.camera.partial),
-        f.camera.partials,
-        m(&f.true_camera),
-        e(f.homography.predicted),
-        m(&f.homography),
-        e(f.scale.predicted),
-        m(&f.scale),
+        c.corners,
+        c.corner_worst,
+        error(c.partial),
+        c.partials,
+        sent(&f.true_camera),
+        error(f.homography.predicted),
+        sent(&f.homography),
+        error(f.scale.predicted),
+        sent(&f.scale),
+    )
+}
+
+fn border_header() -> String {
+    "| seed | cell px | calibrated: under ½ cell from the border | ½ to 1 cell | farther | \
+     true camera: under ½ cell | ½ to 1 cell | farther |\n|---|---|---|---|---|---|---|---|"
+        .to_string()
+}
+
+/// Every node sent, by its truth junction's distance to the image border: RMS / worst mm
+/// (count).
+fn border_row(f: &SceneFigures) -> String {
+    let bands = |form: &FormFigures| {
+        form.by_border
+            .iter()
+            .map(|&(e, n)| format!("{} ({n})", error(e)))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    format!(
+        "| {} | {:.1} | {} | {} |",
+        f.seed,
+        f.cell_px,
+        bands(&f.camera),
+        bands(&f.true_camera)
     )
 }
 
@@ -482,8 +542,14 @@ fn table() {
         .join(&size);
     std::fs::create_dir_all(&dir).unwrap();
     println!("{}", header());
+    let mut scenes = Vec::new();
     for seed in seeds {
         let f = run_scene(seed, &size, &dir);
         println!("{}", row(&f));
+        scenes.push(f);
+    }
+    println!("\n{}", border_header());
+    for f in &scenes {
+        println!("{}", border_row(f));
     }
 }

@@ -56,7 +56,7 @@ pub struct Scene {
 impl Scene {
     /// The scene of `seed` at `size` pixels: scale 0.1–0.4 mm per pixel on the table, camera
     /// 0.5–1.5 m up and tilted up to 10°, k1 −0.35…+0.1 with k2, p1, p2 non-zero and a small
-    /// k3, a block of 0–40 mm, 10–20 board views. A lens whose distortion folds inside the
+    /// k3, a block of 0–40 mm (0 mm on seeds 7, 14, …), 10–20 board views. A lens whose distortion folds inside the
     /// image is drawn again (such a lens is refused by the calibration, and is no lens).
     pub fn draw(seed: u64, size: [u32; 2]) -> anyhow::Result<Scene> {
         let [width, height] = size;
@@ -70,7 +70,15 @@ impl Scene {
         let camera_height_mm = r.range(500.0, 1500.0);
         let tilt_deg = r.range(0.0, 10.0);
         let tilt_azimuth_deg = r.range(0.0, 360.0);
-        let block_height_mm = r.range(0.0, 40.0);
+        // Every seventh seed lays a block of no height (a printed sheet, or a block cut
+        // down to the table): the range starts at 0 mm, which a uniform draw almost
+        // never gives. The draw is made anyway, so the seed's other values stay as they were.
+        let drawn_height_mm = r.range(0.0, 40.0);
+        let block_height_mm = if seed.is_multiple_of(7) {
+            0.0
+        } else {
+            drawn_height_mm
+        };
         let fx = camera_height_mm / mm_per_px;
         let (w, h) = (f64::from(width), f64::from(height));
         let signed = |r: &mut Rng, lo: f64, hi: f64| {
@@ -302,6 +310,12 @@ mod tests {
             let z = -s.table.camera_centre()[2];
             assert!((z - s.camera_height_mm).abs() < 1e-6, "{z}");
         }
+        let lowest = scenes
+            .iter()
+            .map(|s| s.block_height_mm)
+            .fold(40.0, f64::min);
+        let highest = scenes.iter().map(|s| s.block_height_mm).fold(0.0, f64::max);
+        assert!(lowest == 0.0 && highest > 35.0, "{lowest} {highest}");
         let strongest = scenes.iter().map(|s| s.camera.k1).fold(0.0, f64::min);
         assert!(strongest < -0.25, "{strongest}");
         // The whole table board is in the table view, with room to spare.
