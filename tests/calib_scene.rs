@@ -138,10 +138,10 @@ struct FormFigures {
     /// the image, a node is placed from the walls in view).
     partial: Error,
     partials: usize,
-    /// Sent nodes (any degree) by the distance of their truth junction to the image border:
-    /// closer than half a cell (a wall, 0.58 cells long, may leave the image), half a cell
-    /// to one cell, farther.
-    by_border: [(Error, usize); 3],
+    /// Sent nodes by the distance of their truth junction to the image border (closer than
+    /// half a cell, where a wall, 0.58 cells long, may leave the image; half a cell to one
+    /// cell; farther), junctions and nodes of degree 1-2 apart.
+    by_border: [[(Error, usize); 2]; 3],
     /// Junctions in the image's corners (beyond 80 % of the half diagonal).
     corner_worst: f64,
     corners: usize,
@@ -193,7 +193,7 @@ fn figures(
     // Each controller node back to the pixel the daemon saw it at, through the same form,
     // and to the truth node there: the pairing cannot depend on how far off the mm are.
     let (mut sent, mut measured, mut partial, mut corner) = (vec![], vec![], vec![], vec![]);
-    let mut by_border: [Vec<f64>; 3] = Default::default();
+    let mut by_border: [[Vec<f64>; 2]; 3] = Default::default();
     let mut false_nodes = 0;
     for &(m, degree) in at_controller {
         let nearest = mapping.to_px(m[0], m[1]).and_then(|(u, v)| {
@@ -204,11 +204,18 @@ fn figures(
         });
         let Some((_, n)) = nearest.filter(|(d, _)| *d < 0.3 * cell_px) else {
             false_nodes += 1;
+            eprintln!(
+                "no truth junction near the controller's node at {:.1}, {:.1} mm (pixel {:?}, \
+                 degree {degree})",
+                m[0],
+                m[1],
+                mapping.to_px(m[0], m[1])
+            );
             continue;
         };
         let e = (m[0] - n.mm[0]).hypot(m[1] - n.mm[1]);
         sent.push(e);
-        by_border[border_band(n.px)].push(e);
+        by_border[border_band(n.px)][usize::from(degree != 3)].push(e);
         if degree == 3 {
             measured.push(e);
             if (n.px[0] - centre[0]).hypot(n.px[1] - centre[1]) > 0.8 * half_diagonal {
@@ -227,7 +234,7 @@ fn figures(
         matched: measured.len(),
         partial: Error::of(&partial),
         partials: partial.len(),
-        by_border: by_border.map(|e| (Error::of(&e), e.len())),
+        by_border: by_border.map(|band| band.map(|e| (Error::of(&e), e.len()))),
         corner_worst: corner.iter().copied().fold(0.0, f64::max),
         corners: corner.len(),
     }
@@ -423,6 +430,14 @@ fn error(e: Error) -> String {
     format!("{:.3} / {:.3}", e.rms, e.worst)
 }
 
+/// An error over `count` nodes, or a dash for none.
+fn counted(e: Error, count: usize) -> String {
+    match count {
+        0 => "–".to_string(),
+        _ => format!("{} ({count})", error(e)),
+    }
+}
+
 /// Every node the controller holds, or that it holds none.
 fn sent(f: &FormFigures) -> String {
     match f.sent_nodes {
@@ -437,7 +452,7 @@ fn row(f: &SceneFigures) -> String {
     let c = &f.camera;
     format!(
         "| {} | {}x{} | {:.3} | {:.0} | {:.1} | {:.3} | {:.1} | {} | {:.3} | {} | {} ({}, {}) | \
-         {} ({} / {}; {} corner nodes: {:.3}) | {} ({}) | {} | {}, {} | {}, {} |",
+         {} ({} / {}; {} corner nodes: {:.3}) | {} | {} | {}, {} | {}, {} |",
         f.seed,
         g("width"),
         g("height"),
@@ -452,13 +467,16 @@ fn row(f: &SceneFigures) -> String {
         sent(c),
         c.sent_nodes,
         c.false_nodes,
-        error(c.measured),
+        if c.matched == 0 {
+            "–".to_string()
+        } else {
+            error(c.measured)
+        },
         c.matched,
         f.truth_nodes,
         c.corners,
         c.corner_worst,
-        error(c.partial),
-        c.partials,
+        counted(c.partial, c.partials),
         sent(&f.true_camera),
         error(f.homography.predicted),
         sent(&f.homography),
@@ -468,28 +486,23 @@ fn row(f: &SceneFigures) -> String {
 }
 
 fn border_header() -> String {
-    "| seed | cell px | calibrated: under ½ cell from the border | ½ to 1 cell | farther | \
-     true camera: under ½ cell | ½ to 1 cell | farther |\n|---|---|---|---|---|---|---|---|"
+    "| seed | cell px | under ½ cell from the border: junctions | degree 1-2 | ½ to 1 cell: \
+     junctions | degree 1-2 | farther: junctions | degree 1-2 |\n|---|---|---|---|---|---|---|---|"
         .to_string()
 }
 
-/// Every node sent, by its truth junction's distance to the image border: RMS / worst mm
-/// (count).
+/// Every node sent through the calibration, by its truth junction's distance to the image
+/// border and its degree: RMS / worst mm (count).
 fn border_row(f: &SceneFigures) -> String {
-    let bands = |form: &FormFigures| {
-        form.by_border
-            .iter()
-            .map(|&(e, n)| format!("{} ({n})", error(e)))
-            .collect::<Vec<_>>()
-            .join(" | ")
-    };
-    format!(
-        "| {} | {:.1} | {} | {} |",
-        f.seed,
-        f.cell_px,
-        bands(&f.camera),
-        bands(&f.true_camera)
-    )
+    let bands = f
+        .camera
+        .by_border
+        .iter()
+        .flatten()
+        .map(|&(e, n)| counted(e, n))
+        .collect::<Vec<_>>()
+        .join(" | ");
+    format!("| {} | {:.1} | {bands} |", f.seed, f.cell_px)
 }
 
 #[test]
@@ -497,7 +510,7 @@ fn synth_scene_calibrate_replay_link_controller_in_millimetres() {
     let dir = tempfile::tempdir().unwrap();
     let f = run_scene(1, "640x480", dir.path());
     eprintln!("{}\n{}", header(), row(&f));
-    eprintln!("cell {:.1} px", f.cell_px);
+    eprintln!("{}\n{}", border_header(), border_row(&f));
     // Floors from the measured figures (docs/calibration.md), with room for the machine's
     // noise but none for a lost term of the geometry. The issue's targets are 0.1 mm RMS and
     // 0.3 mm worst; the true camera meets them on this scene, the calibrated one not yet.
@@ -508,6 +521,15 @@ fn synth_scene_calibrate_replay_link_controller_in_millimetres() {
     assert!(f.camera.predicted.rms <= 0.13, "{:?}", f.camera.predicted);
     assert!(f.camera.measured.rms <= 0.15, "{}", row(&f));
     assert!(f.camera.measured.worst <= 0.3, "{}", row(&f));
+    // Every node sent, the border's included (measured 0.144 / 0.232 mm, 7 of 716 with no
+    // truth junction near).
+    assert!(f.camera.sent.rms <= 0.15, "{}", row(&f));
+    assert!(f.camera.sent.worst <= 0.3, "{}", row(&f));
+    assert!(
+        f.camera.false_nodes * 50 <= f.camera.sent_nodes,
+        "{}",
+        row(&f)
+    );
     assert!(f.camera.corners > 20, "{}", row(&f));
     // The flat forms are off by what their geometry leaves out (here mostly the block's
     // 31 mm: 2.6 % of the distance from the point under the camera), far more than the

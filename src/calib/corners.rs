@@ -12,7 +12,9 @@
 //! 3. A candidate is an X-corner only if a circle around it crosses four light/dark
 //!    boundaries (an L-corner at the board's outer edge crosses two).
 //! 4. The grid grows from the candidate nearest the middle along its two neighbour
-//!    directions, predicting each next corner from the two before it.
+//!    directions, predicting each next corner from the two before it. The directions are
+//!    neighbours joined to it by a square's edge, not through a square's middle: under a
+//!    steep tilt a diagonal neighbour can look more like an axis than the axis does.
 
 use image::GrayImage;
 use std::collections::HashMap;
@@ -73,7 +75,7 @@ pub fn find_grid(image: &GrayImage) -> Option<FoundGrid> {
         .filter(|&p| is_x_corner(&fine, w, h, p))
         .collect();
     let candidates = dedupe(candidates, 2.0);
-    let mut grid = grow_grid(&candidates)?;
+    let mut grid = grow_grid(&candidates, |p, q| edge_contrast(&fine, w, h, p, q))?;
     refine_in_grid_windows(&mut grid, &fine, w, h);
     Some(grid)
 }
@@ -273,8 +275,22 @@ fn nearest(points: &[[f64; 2]], at: [f64; 2], used: &[bool], within: f64) -> Opt
         .map(|(k, _)| k)
 }
 
-/// Labels the candidates as a grid grown from the one nearest their middle.
-fn grow_grid(points: &[[f64; 2]]) -> Option<FoundGrid> {
+/// How differently the two sides of the segment from `p` to `q` are lit, at its middle, a
+/// quarter of its length to either side: two neighbours along a grid axis are joined by the
+/// edge between a dark and a light square (the full contrast), two diagonal neighbours by
+/// the middle of one square (none).
+fn edge_contrast(d: &[f32], w: usize, h: usize, p: [f64; 2], q: [f64; 2]) -> f64 {
+    let (mx, my) = ((p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0);
+    let (nx, ny) = (-(q[1] - p[1]) / 4.0, (q[0] - p[0]) / 4.0);
+    (sample(d, w, h, mx + nx, my + ny) - sample(d, w, h, mx - nx, my - ny)).abs()
+}
+
+/// Labels the candidates as a grid grown from the one nearest their middle; `contrast(p, q)`
+/// tells grid neighbours from diagonal ones ([`edge_contrast`]).
+fn grow_grid(
+    points: &[[f64; 2]],
+    contrast: impl Fn([f64; 2], [f64; 2]) -> f64,
+) -> Option<FoundGrid> {
     if points.len() < 4 {
         return None;
     }
@@ -292,11 +308,15 @@ fn grow_grid(points: &[[f64; 2]]) -> Option<FoundGrid> {
     seeds
         .into_iter()
         .take(8)
-        .filter_map(|s| grow_from(points, s))
+        .filter_map(|s| grow_from(points, s, &contrast))
         .max_by_key(|g| 2 * g.corners.len() as i64 - i64::from(g.cols * g.rows))
 }
 
-fn grow_from(points: &[[f64; 2]], seed: usize) -> Option<FoundGrid> {
+fn grow_from(
+    points: &[[f64; 2]],
+    seed: usize,
+    contrast: &impl Fn([f64; 2], [f64; 2]) -> f64,
+) -> Option<FoundGrid> {
     let s = points[seed];
     let mut others: Vec<(usize, [f64; 2], f64)> = points
         .iter()
@@ -311,15 +331,25 @@ fn grow_from(points: &[[f64; 2]], seed: usize) -> Option<FoundGrid> {
         })
         .collect();
     others.sort_by(|a, b| a.2.total_cmp(&b.2));
-    let (_, a, la) = *others.first()?;
-    // The second direction: of the near neighbours, the one most nearly perpendicular to a
-    // (a diagonal neighbour is as near under perspective, but further from perpendicular).
+    // The grid's directions: of the eight nearest neighbours, those joined to the seed by
+    // a square's edge (under a steep tilt a diagonal neighbour can be nearer, or more nearly
+    // perpendicular to the first axis, than the second axis's neighbour: only the squares'
+    // colours tell them apart). The first axis is the nearest of them, the second the one
+    // most nearly perpendicular to it.
+    let near: Vec<(usize, [f64; 2], f64, f64)> = others
+        .iter()
+        .take(8)
+        .map(|&(k, v, l)| (k, v, l, contrast(s, points[k])))
+        .collect();
+    let strongest = near.iter().map(|n| n.3).fold(0.0, f64::max);
+    let along_edges: Vec<&(usize, [f64; 2], f64, f64)> =
+        near.iter().filter(|n| n.3 >= 0.5 * strongest).collect();
+    let &&(_, a, la, _) = along_edges.first()?;
     let cos = |v: [f64; 2], l: f64| ((v[0] * a[0] + v[1] * a[1]) / (l * la)).abs();
-    let (_, b, _) = *others
+    let &&(_, b, _, _) = along_edges
         .iter()
         .skip(1)
-        .take(8)
-        .filter(|(_, v, l)| cos(*v, *l) < 0.5 && *l < 1.7 * la)
+        .filter(|(_, v, l, _)| cos(*v, *l) < 0.9 && *l < 2.5 * la)
         .min_by(|x, y| cos(x.1, x.2).total_cmp(&cos(y.1, y.2)))?;
     // Handedness as the image's: a × b > 0 (x right, y down).
     let b = if a[0] * b[1] - a[1] * b[0] > 0.0 {
