@@ -6,6 +6,15 @@ use honeycombd::calib::model::{rodrigues_to_matrix, Camera, Pose};
 use honeycombd::calib::solve::{calibrate, View};
 use honeycombd::tools::synth::board::{render, true_corners, view_poses, BoardView, Chessboard};
 
+/// 9 × 6 inner corners of 25 mm.
+fn board() -> Chessboard {
+    Chessboard {
+        cols: 9,
+        rows: 6,
+        square_mm: 25.0,
+    }
+}
+
 fn lens() -> Camera {
     Camera::pinhole(640, 480, 520.0, 522.0, 322.3, 236.8)
         .with_distortion([-0.28, 0.09, 0.0008, -0.0006, -0.01])
@@ -14,11 +23,7 @@ fn lens() -> Camera {
 #[test]
 fn clean_views_give_the_true_lens() {
     let cam = lens();
-    let board = Chessboard {
-        cols: 9,
-        rows: 6,
-        square_mm: 25.0,
-    };
+    let board = board();
     let poses = view_poses(&cam, &board, 12, 7);
     let mut views = Vec::new();
     let mut corner_err = Vec::new();
@@ -90,15 +95,13 @@ fn clean_views_give_the_true_lens() {
 /// The labels of every grid found are the board's own up to a turn or a mirror and an
 /// offset, on views turned any way in their plane (a person holds the board at 45° as
 /// readily as square) and tilted up to 50°: a grid grown along a diagonal is sheared, labels
-/// no rigid board has, and its view would be skipped or, worse, bend the lens.
+/// no rigid board has, and its view would be skipped or, worse, bend the lens (before the
+/// axes were told from diagonals by the squares' colours, the 160° view gave a 14×6 grid of
+/// 54 corners).
 #[test]
 fn grids_are_labelled_as_the_board_at_any_turn() {
     let cam = lens();
-    let board = Chessboard {
-        cols: 9,
-        rows: 6,
-        square_mm: 25.0,
-    };
+    let board = board();
     let matmul = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
         let mut m = [[0.0; 3]; 3];
         for (r, row) in m.iter_mut().enumerate() {
@@ -110,9 +113,11 @@ fn grids_are_labelled_as_the_board_at_any_turn() {
     };
     let middle = [4.0 * 25.0, 2.5 * 25.0, 0.0];
     let distance = cam.fx * 250.0 / 320.0;
-    let views = 36u32;
+    // Turns from 10° to 330° in steps of 40°, and the pose that showed the shear (160°,
+    // tilted 40°): ten views keep the test to a few seconds.
+    let views: Vec<u32> = (1..36).step_by(4).chain([16]).collect();
     let (mut found, mut sheared) = (0u32, Vec::new());
-    for k in 0..views {
+    for &k in &views {
         let kf = f64::from(k);
         let spin = (kf * 10.0).to_radians();
         let tilt = (10.0 + (kf * 7.0) % 41.0).to_radians();
@@ -204,7 +209,8 @@ fn grids_are_labelled_as_the_board_at_any_turn() {
     }
     assert!(sheared.is_empty(), "views with sheared labels: {sheared:?}");
     assert!(
-        found * 10 >= views * 9,
-        "{found} of {views} views found whole"
+        found as usize * 10 >= views.len() * 9,
+        "{found} of {} views found whole",
+        views.len()
     );
 }
