@@ -521,7 +521,7 @@ fn synth_scene_calibrate_replay_link_controller_in_millimetres() {
     assert!(f.camera.predicted.rms <= 0.13, "{:?}", f.camera.predicted);
     assert!(f.camera.measured.rms <= 0.15, "{}", row(&f));
     assert!(f.camera.measured.worst <= 0.3, "{}", row(&f));
-    // Every node sent, the border's included (measured 0.144 / 0.232 mm, 7 of 716 with no
+    // Every node sent, the border's included (measured 0.123 / 0.219 mm, 7 of 716 with no
     // truth junction near).
     assert!(f.camera.sent.rms <= 0.15, "{}", row(&f));
     assert!(f.camera.sent.worst <= 0.3, "{}", row(&f));
