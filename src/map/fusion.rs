@@ -140,7 +140,7 @@ pub(super) struct Track {
     ring: Vec<Observation>,
     next: usize,
     pub fused: [f64; 2],
-    /// The ring is full: from now on a view only replaces an older one.
+    /// The newest view replaced an older one: the ring was full before it.
     pub settled: bool,
     /// Standard error of `fused`, pixels (the scatter of its views over their root count;
     /// infinite with fewer than three).
@@ -366,6 +366,8 @@ impl Fusion {
                 degree: frame.degree[i].min(3),
                 frame: now,
             };
+            // A view that replaces an older one adds nothing new; until then each did.
+            track.settled = track.ring.len() == self.observations;
             if track.ring.len() < self.observations {
                 track.ring.push(seen);
             } else {
@@ -381,7 +383,6 @@ impl Fusion {
             track.last_frame = now;
             track.degrees[(frame.degree[i].clamp(2, 4) - 2) as usize] += 1;
             track.fuse_views(&mut self.robust);
-            track.settled = track.ring.len() == self.observations;
         }
         self.follow_nudge(now);
         for &(a, b) in &frame.walls {
