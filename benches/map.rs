@@ -89,6 +89,11 @@ struct NodeBias {
     bias: [f64; 2],
     /// Unit vector from the frame centre to the node.
     outward: [f64; 2],
+    /// Unit vector along the node's wall nearest the lattice's commonest wall direction (the
+    /// ribbon's bonded walls), pointing away from the node; zero without such a wall.
+    stem: [f64; 2],
+    /// The truth position's sub-pixel phase, x and y, in [0, 1) (0: on a pixel centre).
+    phase: [f64; 2],
     /// Squared scatter about the mean, summed over the frames, and the frame count.
     scatter2: f64,
     frames: usize,
@@ -158,6 +163,110 @@ fn print_bias_split(label: &str, nodes: &[NodeBias]) {
     }
 }
 
+/// Each truth node's unit vector along its wall nearest the lattice's commonest wall direction
+/// (10° bins over the truth walls, mod 180°): it tells the lattice's two kinds of junction
+/// apart, whose Y shapes point opposite ways.
+fn stem_directions(truth: &Truth) -> HashMap<u32, [f64; 2]> {
+    let pos: HashMap<u32, [f64; 2]> = truth.nodes.iter().map(|n| (n.id, [n.x, n.y])).collect();
+    let angle = |a: [f64; 2], b: [f64; 2]| {
+        (b[1] - a[1])
+            .atan2(b[0] - a[0])
+            .rem_euclid(std::f64::consts::PI)
+    };
+    let mut bins = [0usize; 18];
+    for e in &truth.edges {
+        if let (Some(&a), Some(&b)) = (pos.get(&e.a), pos.get(&e.b)) {
+            bins[((angle(a, b).to_degrees() / 10.0) as usize).min(17)] += 1;
+        }
+    }
+    let mode = (0..18).max_by_key(|&i| bins[i]).unwrap_or(0);
+    let common = (mode as f64 * 10.0 + 5.0).to_radians();
+    let mut best: HashMap<u32, (f64, [f64; 2])> = HashMap::new();
+    for e in &truth.edges {
+        let (Some(&a), Some(&b)) = (pos.get(&e.a), pos.get(&e.b)) else {
+            continue;
+        };
+        let d = (angle(a, b) - common).abs();
+        let off = d.min(std::f64::consts::PI - d);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
+        let u = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        for (id, dir) in [(e.a, u), (e.b, [-u[0], -u[1]])] {
+            let slot = best.entry(id).or_insert((f64::INFINITY, dir));
+            if off < slot.0 {
+                *slot = (off, dir);
+            }
+        }
+    }
+    best.into_iter().map(|(id, (_, dir))| (id, dir)).collect()
+}
+
+/// Prints the inner degree-3 nodes' mean bias along and across their stem (see
+/// `stem_directions`): a junction estimator biased by the Y's shape shows as a mean along it.
+fn print_stem_split(label: &str, nodes: &[NodeBias]) {
+    let picked: Vec<&NodeBias> = nodes
+        .iter()
+        .filter(|n| n.border_cells >= 1.0 && n.degree == 3 && n.stem != [0.0, 0.0])
+        .collect();
+    let k = picked.len().max(1) as f64;
+    let along = |n: &NodeBias| n.bias[0] * n.stem[0] + n.bias[1] * n.stem[1];
+    let across = |n: &NodeBias| -n.bias[0] * n.stem[1] + n.bias[1] * n.stem[0];
+    let mean_along = picked.iter().map(|n| along(n)).sum::<f64>() / k;
+    let mean_across = picked.iter().map(|n| across(n)).sum::<f64>() / k;
+    let bias2 = picked
+        .iter()
+        .map(|n| n.bias[0].powi(2) + n.bias[1].powi(2))
+        .sum::<f64>()
+        / k;
+    let rest2 = picked
+        .iter()
+        .map(|n| (along(n) - mean_along).powi(2) + (across(n) - mean_across).powi(2))
+        .sum::<f64>()
+        / k;
+    println!(
+        "| {label} | {} | {:+.3} | {:+.3} | {:.3} | {:.3} |",
+        picked.len(),
+        mean_along,
+        mean_across,
+        bias2.sqrt(),
+        rest2.sqrt()
+    );
+}
+
+/// Prints the inner nodes' bias along each axis by the truth's sub-pixel phase on that axis:
+/// an estimator that locks onto pixel centres gives a bias that follows the phase.
+fn print_phase_split(label: &str, nodes: &[NodeBias]) {
+    let inner: Vec<&NodeBias> = nodes.iter().filter(|n| n.border_cells >= 1.0).collect();
+    let mut total2 = 0.0;
+    let mut explained2 = 0.0;
+    let mut cells = Vec::new();
+    for axis in 0..2 {
+        let mut sum = [0.0; 4];
+        let mut count = [0usize; 4];
+        for n in &inner {
+            let q = ((n.phase[axis] * 4.0) as usize).min(3);
+            sum[q] += n.bias[axis];
+            count[q] += 1;
+        }
+        let mean: Vec<f64> = (0..4).map(|q| sum[q] / count[q].max(1) as f64).collect();
+        for q in 0..4 {
+            explained2 += count[q] as f64 * mean[q].powi(2);
+        }
+        total2 += inner.iter().map(|n| n.bias[axis].powi(2)).sum::<f64>();
+        cells.push(mean);
+    }
+    for (axis, mean) in cells.iter().enumerate() {
+        println!(
+            "| {label} | {} | {:+.3} | {:+.3} | {:+.3} | {:+.3} | {:.0} |",
+            ["x", "y"][axis],
+            mean[0],
+            mean[1],
+            mean[2],
+            mean[3],
+            100.0 * explained2 / total2.max(1e-12)
+        );
+    }
+}
+
 fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u64) -> Accuracy {
     let mut block = Block::new(preset, seed).expect("preset");
     let mut map = new_map();
@@ -202,6 +311,7 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
     let (mut inner_single2, mut inner_samples) = (0.0, 0.0);
     let mut per_node = Vec::new();
     let centre = [0.5 * (w - 1.0), 0.5 * (h - 1.0)];
+    let stems = stem_directions(&truth);
     for tn in &truth.nodes {
         let Some(v) = offsets.get(&tn.id) else {
             continue;
@@ -228,6 +338,8 @@ fn accuracy(det: &mut dyn Detect, preset: &str, seed: u64, sigma: f64, frames: u
             degree,
             bias: mean,
             outward: [ox / len, oy / len],
+            stem: stems.get(&tn.id).copied().unwrap_or([0.0, 0.0]),
+            phase: [tn.x - tn.x.floor(), tn.y - tn.y.floor()],
             scatter2,
             frames: v.len(),
         });
@@ -343,6 +455,26 @@ fn main() {
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for (label, nodes) in &splits {
         print_bias_split(label, nodes);
+    }
+    println!("\ninner nodes' (> 1 cell from the border) bias along x by the truth's sub-pixel phase in x,");
+    println!(
+        "and along y by its phase in y (pixel locking shows as a sine over the phase); explained ="
+    );
+    println!("share of their summed squared bias that the per-quarter means account for");
+    println!("| sequence | axis | phase 0-.25 | .25-.5 | .5-.75 | .75-1 | explained % |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for (label, nodes) in &splits {
+        print_phase_split(label, nodes);
+    }
+    println!("\ninner degree-3 nodes' mean bias along their stem (the wall nearest the lattice's");
+    println!(
+        "commonest direction, + away from the node) and across it; bias: their RMS bias, rest:"
+    );
+    println!("its RMS once the two means are taken off");
+    println!("| sequence | nodes | along px | across px | bias px | rest px |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    for (label, nodes) in &splits {
+        print_stem_split(label, nodes);
     }
     if accuracy_only {
         return;
