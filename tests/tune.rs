@@ -45,6 +45,25 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
 }
 
 #[test]
+fn tune_keeps_the_light_table_working_without_a_person() {
+    // Faint sub-pixel foils on a backlit panel (3d_table seed 11, 640x480): the graph recipe
+    // picks the dark polarity and the light-table path by itself, so what tune must not do is
+    // trade them away for a plausible-looking graph of band outlines. Measured: defaults kept,
+    // node F1 0.970 both ways.
+    let (img, truth) =
+        honeycombd::tools::synth::scene3d::render("3d_table", 11, Some([640, 480])).unwrap();
+    let defaults = GraphParams::default();
+    let (tuned, _) = honeycombd::tools::tune::tune(std::slice::from_ref(&img), &defaults);
+    let (f_default, f_tuned) = (
+        node_f1(&defaults, &img, &truth),
+        node_f1(&tuned, &img, &truth),
+    );
+    println!("3d_table 11: node F1 default {f_default:.4}, tuned {f_tuned:.4} ({tuned:?})");
+    assert!(f_tuned >= f_default - 0.002, "{f_tuned} < {f_default}");
+    assert!(f_tuned >= 0.95, "tuned F1 {f_tuned}");
+}
+
+#[test]
 fn quality_prefers_a_honeycomb_to_nothing() {
     let blank = image::GrayImage::from_pixel(320, 240, image::Luma([90]));
     let q = honeycombd::tools::tune::evaluate(&[blank], &GraphParams::default());
