@@ -43,7 +43,9 @@ def row(label, images):
     n = [i["counts"]["nodes_matched"] for i in images]
     rms = (sum(k * i["node_rms_px"] ** 2 for k, i in zip(n, images) if k) / max(1, sum(n))) ** 0.5
     radial = sum(k * i["node_radial_px"] for k, i in zip(n, images) if k) / max(1, sum(n))
-    ec, ed, et = c("edges_correct"), c("edges_detected"), c("edges_truth")
+    # As eval counts them: detected edges at the border are counted neither way.
+    ec, et = c("edges_correct"), c("edges_truth")
+    ed = c("edges_detected") - c("edges_border_ignored")
     print(f"| {preset} | {first}-{first + 3} | {label} | {f1:.3f} | {rms:.3f} | {radial:+.3f} "
           f"| {ec / max(1, ed):.3f} | {ec / max(1, et):.3f} |")
 row("none", json.load(open(none))["images"])
