@@ -38,9 +38,9 @@ const CONFIRM_SHARE: f64 = 0.8;
 /// A tentative track unseen for this many frames is dropped.
 const FORGET_FRAMES: u64 = 60;
 
-/// A frame shifted against the tracks by more than this (the median of its nodes' offsets,
-/// whose noise is hundredths of a pixel) is of a nudged block, once `confirm_frames` in a
-/// row are.
+/// A frame shifted against the tracks by more than this (the median of its nodes' offsets:
+/// of a 2000-node frame with 0.2 px scatter a node, about 0.2 / √2000 px of noise) is of a
+/// nudged block, once `confirm_frames` in a row are.
 const NUDGE_PX: f64 = 0.25;
 
 /// The matching radii, as shares of the typical wall length.
