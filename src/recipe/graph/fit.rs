@@ -27,6 +27,15 @@ pub struct WallLine {
     pub edge_offset: f32,
 }
 
+impl WallLine {
+    /// Signed distance of the line from `point` along its normal (-uy, ux): which side of the
+    /// point the wall lies on, and how far. The light-table and face-pull corrections grow
+    /// with it.
+    pub fn offset_from(&self, point: [f32; 2]) -> f32 {
+        (self.cx - point[0]) * -self.uy + (self.cy - point[1]) * self.ux
+    }
+}
+
 /// How walls are sampled, in pixels.
 #[derive(Debug, Clone, Copy)]
 pub struct FitParams {
@@ -563,7 +572,6 @@ pub fn place_on_top_edges(
     /// are walls of 2 px and more, drawn on a backlit panel or lit from above, not a foil
     /// against the panel: their outer edges follow the walls' own width.
     const FAINT: f32 = 80.0;
-    let outward = |l: &WallLine| (l.cx - centre[0]) * -l.uy + (l.cy - centre[1]) * l.ux;
     let central = CENTRAL * reach;
     let mut contrasts = [0u32; STEPS];
     for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
@@ -576,7 +584,7 @@ pub fn place_on_top_edges(
     }
     let mut counts = [0u32; STEPS];
     for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
-        let g = outward(l);
+        let g = l.offset_from(centre);
         if g.abs() < central {
             let out = l.edge_offset * g.signum();
             counts[((out * 16.0).max(0.0) as usize).min(STEPS - 1)] += 1;
@@ -593,7 +601,7 @@ pub fn place_on_top_edges(
     }
     let half_width = (step as f32 + 0.5) / 16.0;
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
-        let g = outward(l);
+        let g = l.offset_from(centre);
         if g.abs() < central || l.edge_offset == 0.0 {
             continue;
         }
@@ -811,13 +819,9 @@ pub fn correct_band_pull(
     const BINS: usize = 8;
     /// Widths are counted in steps of 1/8 px up to 32 px, so the medians need no buffers.
     const STEPS: usize = 256;
-    let outward = |l: &WallLine| {
-        let (nx, ny) = (-l.uy, l.ux);
-        (l.cx - centre[0]) * nx + (l.cy - centre[1]) * ny
-    };
     let mut counts = [[0u32; STEPS]; BINS];
     for (l, _) in lines.iter().zip(keep).filter(|(l, k)| **k && l.width > 0.0) {
-        let g = outward(l).abs();
+        let g = l.offset_from(centre).abs();
         let bin = ((g / reach * BINS as f32) as usize).min(BINS - 1);
         counts[bin][((l.width * 8.0) as usize).min(STEPS - 1)] += 1;
     }
@@ -867,7 +871,7 @@ pub fn correct_band_pull(
         return 0.0;
     }
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
-        let g = outward(l);
+        let g = l.offset_from(centre);
         let shift = l.mid_offset + 0.5 * slope * g.abs() * g.signum();
         let (nx, ny) = (-l.uy, l.ux);
         l.cx += shift * nx;
@@ -887,7 +891,7 @@ fn quantile(hist: &[u32], parts: u32) -> usize {
     step
 }
 
-/// Moves the lines of the accepted walls (`keep`) outward, away from the frame centre, by
+/// Moves the lines of the accepted walls (`keep`) outward, away from `centre`, by
 /// the pull toward it that the frame's walls show, and returns the largest shift (0 when
 /// there is no pull to correct).
 ///
@@ -899,7 +903,8 @@ fn quantile(hist: &[u32], parts: u32) -> usize {
 /// frame of a still block, so no average over frames removes it. The outer edge of the run
 /// stays where the top edge is: its distance beyond the centre grows by the pull. Its median
 /// over the single foils per band of `|g|`, less that of the central walls, is the pull at
-/// that distance; every wall is moved out by it, interpolated. The principal point is taken at the frame centre.
+/// that distance; every wall is moved out by it, interpolated. `centre` is the vanishing
+/// point of the walls' vertical faces (see [`vanishing_point`]).
 pub fn correct_face_pull(
     lines: &mut [WallLine],
     keep: &[bool],
@@ -912,7 +917,6 @@ pub fn correct_face_pull(
     const STEPS: usize = 256;
     /// Walls a band needs for its quantile to count.
     const MIN_WALLS: u32 = 30;
-    let outward = |l: &WallLine| (l.cx - centre[0]) * -l.uy + (l.cy - centre[1]) * l.ux;
     let bin_of = |g: f32| ((g.abs() / reach * BINS as f32) as usize).min(BINS - 1);
     let mut counts = [[0u32; STEPS]; BINS];
     for (l, _) in lines
@@ -920,7 +924,7 @@ pub fn correct_face_pull(
         .zip(keep)
         .filter(|(l, k)| **k && l.edge_offset != 0.0)
     {
-        let g = outward(l);
+        let g = l.offset_from(centre);
         let out = l.edge_offset * g.signum();
         counts[bin_of(g)][((out * 32.0).max(0.0) as usize).min(STEPS - 1)] += 1;
     }
@@ -963,7 +967,7 @@ pub fn correct_face_pull(
     };
     let mut largest = 0f32;
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
-        let g = outward(l);
+        let g = l.offset_from(centre);
         let shift = pull(g.abs());
         largest = largest.max(shift);
         l.cx += shift * g.signum() * -l.uy;
