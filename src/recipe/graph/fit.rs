@@ -168,6 +168,11 @@ pub fn samples_inside(
         x >= 0.0 && y >= 0.0 && x < xmax && y < ymax
     };
     let h = half as isize;
+    // A segment meets the image in one run of samples, so both ends inside (nearly every
+    // profile) means all of it is: no per-sample walk in the fit's inner loop.
+    if inside(-h) && inside(h) {
+        return Some((0, 2 * half));
+    }
     if !inside(0) {
         return None;
     }
