@@ -166,36 +166,70 @@ pub fn add_outward_step(
     let (cx, cy) = (centre[0], centre[1]);
     let di = d as isize;
     let wi = width as isize;
+    let (x0, x1) = (d, width - d);
     for y in d..height - d {
         let ry = y as f32 - cy;
-        // Offsets to the outward neighbour along each direction: horizontal, vertical, and
-        // the two diagonals; the sign of each flips where the row crosses the line through
-        // the centre perpendicular to it.
+        // The outward neighbour along each direction (horizontal, vertical, the two
+        // diagonals) flips side where the row crosses the line through the centre
+        // perpendicular to it. Each flip is found with the same f32 test a per-pixel loop
+        // would make, so the row splits into at most four runs of fixed offsets, which the
+        // compiler vectorises (a per-pixel choice of offsets did not).
+        let left_of = |x: usize| (x as f32 - cx) < 0.0;
+        let above_falling = |x: usize| (x as f32 - cx) + ry < 0.0;
+        let above_rising = |x: usize| (x as f32 - cx) - ry < 0.0;
+        let mut cuts = [
+            x0,
+            first_false(x0, x1, left_of),
+            first_false(x0, x1, above_falling),
+            first_false(x0, x1, above_rising),
+            x1,
+        ];
+        cuts.sort_unstable();
         let vertical = if ry < 0.0 { -di * wi } else { di * wi };
         let row = y * width;
-        let dst = &mut out[row..row + width];
-        for (x, o) in dst.iter_mut().enumerate().take(width - d).skip(d) {
-            let rx = x as f32 - cx;
-            let horizontal = if rx < 0.0 { -di } else { di };
-            let falling = if rx + ry < 0.0 {
+        for run in cuts.windows(2) {
+            let (a, b) = (run[0], run[1]);
+            if a == b {
+                continue;
+            }
+            let horizontal = if left_of(a) { -di } else { di };
+            let falling = if above_falling(a) {
                 -di * (wi + 1)
             } else {
                 di * (wi + 1)
             };
-            let rising = if rx - ry < 0.0 {
+            let rising = if above_rising(a) {
                 -di * (1 - wi)
             } else {
                 di * (1 - wi)
             };
-            let i = (row + x) as isize;
-            let c = src[i as usize];
-            let mut best = *o;
+            let (start, len) = (row + a, b - a);
+            let centres = &src[start..start + len];
+            let dst = &mut out[start..start + len];
             for step in [horizontal, vertical, falling, rising] {
-                best = best.max(src[(i + step) as usize].saturating_sub(c));
+                let from = (start as isize + step) as usize;
+                let outward = &src[from..from + len];
+                for ((o, &c), &n) in dst.iter_mut().zip(centres).zip(outward) {
+                    *o = (*o).max(n.saturating_sub(c));
+                }
             }
-            *o = best;
         }
     }
+}
+
+/// The first `x` in `lo..hi` where `holds` is false, `hi` when it holds throughout; `holds`
+/// must be true then false along the range (a monotone test).
+fn first_false(lo: usize, hi: usize, holds: impl Fn(usize) -> bool) -> usize {
+    let (mut lo, mut hi) = (lo, hi);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if holds(mid) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 /// Decides the polarity: `true` when walls are brighter than their surroundings. Votes with
@@ -377,6 +411,43 @@ mod tests {
                 ((state >> 16) % 40) as u8 + line + dark
             })
             .collect()
+    }
+
+    #[test]
+    fn outward_step_runs_match_the_per_pixel_definition() {
+        let (w, h) = (61, 37);
+        let src = test_image(w, h);
+        for (d, centre) in [
+            (2, [30.0, 18.0]),
+            (3, [12.25, 30.5]),
+            (1, [-400.0, 900.0]),
+            (4, [60.5, -3.0]),
+            (2, [29.5, 17.5]),
+        ] {
+            // A small non-zero start: the larger of it and the step is kept.
+            let mut got: Vec<u8> = test_image(h, w).iter().map(|v| v / 16).collect();
+            let mut want = got.clone();
+            add_outward_step(&src, w, h, d, centre, &mut got);
+            let di = d as isize;
+            for y in d..h - d {
+                for x in d..w - d {
+                    let (rx, ry) = (x as f32 - centre[0], y as f32 - centre[1]);
+                    let side = |negative: bool| if negative { -di } else { di };
+                    let steps = [
+                        side(rx < 0.0),
+                        side(ry < 0.0) * w as isize,
+                        side(rx + ry < 0.0) * (w as isize + 1),
+                        side(rx - ry < 0.0) * (1 - w as isize),
+                    ];
+                    let i = (y * w + x) as isize;
+                    for step in steps {
+                        let n = src[(i + step) as usize].saturating_sub(src[i as usize]);
+                        want[i as usize] = want[i as usize].max(n);
+                    }
+                }
+            }
+            assert_eq!(got, want, "d {d}, centre {centre:?}");
+        }
     }
 
     #[test]
