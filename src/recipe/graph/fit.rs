@@ -34,6 +34,12 @@ impl WallLine {
     pub fn offset_from(&self, point: [f32; 2]) -> f32 {
         (self.cx - point[0]) * -self.uy + (self.cy - point[1]) * self.ux
     }
+
+    /// Moves the line by `shift` pixels along its normal (-uy, ux).
+    pub fn move_along_normal(&mut self, shift: f32) {
+        self.cx += shift * -self.uy;
+        self.cy += shift * self.ux;
+    }
 }
 
 /// How walls are sampled, in pixels.
@@ -599,20 +605,14 @@ pub fn place_on_top_edges(
     if total < 10 {
         return 0.0;
     }
-    let (mut seen, mut step) = (0u32, 0usize);
-    while 2 * (seen + counts[step]) < total {
-        seen += counts[step];
-        step += 1;
-    }
-    let half_width = (step as f32 + 0.5) / 16.0;
+    let half_width = (quantile(&counts, 2) as f32 + 0.5) / 16.0;
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
         let g = l.offset_from(centre);
         if g.abs() < central || l.edge_offset == 0.0 {
             continue;
         }
         let shift = l.edge_offset - half_width * g.signum();
-        l.cx += shift * -l.uy;
-        l.cy += shift * l.ux;
+        l.move_along_normal(shift);
     }
     half_width
 }
@@ -838,12 +838,7 @@ pub fn correct_band_pull(
         if n < 5 {
             continue;
         }
-        let (mut seen, mut step) = (0u32, 0usize);
-        while 2 * (seen + hist[step]) < n {
-            seen += hist[step];
-            step += 1;
-        }
-        let median = (step as f32 + 0.5) / 8.0;
+        let median = (quantile(hist, 2) as f32 + 0.5) / 8.0;
         points[used] = [(b as f32 + 0.5) * reach / BINS as f32, median, n as f32];
         used += 1;
     }
@@ -878,9 +873,7 @@ pub fn correct_band_pull(
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
         let g = l.offset_from(centre);
         let shift = l.mid_offset + 0.5 * slope * g.abs() * g.signum();
-        let (nx, ny) = (-l.uy, l.ux);
-        l.cx += shift * nx;
-        l.cy += shift * ny;
+        l.move_along_normal(shift);
     }
     slope
 }
@@ -975,8 +968,7 @@ pub fn correct_face_pull(
         let g = l.offset_from(centre);
         let shift = pull(g.abs());
         largest = largest.max(shift);
-        l.cx += shift * g.signum() * -l.uy;
-        l.cy += shift * g.signum() * l.ux;
+        l.move_along_normal(shift * g.signum());
     }
     largest
 }
