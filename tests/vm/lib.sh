@@ -48,6 +48,26 @@ vivid_load() {
   note "vivid loaded: $VIVID_BASE $*"
 }
 
+# vivid_hdmi_loop WIDTH HEIGHT: loads vivid with one HDMI input and one HDMI output (the only
+# pairing vivid loops) set to the same progressive DV timings, so the loop copies GREY
+# frames written to $OUT into $CAP without scaling, and with no on-screen text over them.
+vivid_hdmi_loop() {
+  local width="$1" height="$2" dev index
+  vivid_load num_inputs=1 input_types=0x03 num_outputs=1 output_types=0x01
+  for dev in "$CAP" "$OUT"; do
+    index="$(v4l2-ctl -d "$dev" --list-dv-timings | awk -v w="$width" -v h="$height" '
+      /Index:/ { i = $2 } /Active width:/ { aw = $3 } /Active height:/ { ah = $3 }
+      /Frame format: progressive/ && aw == w && ah == h && !found { print i; found = 1 }')"
+    [ -n "$index" ] || fail "vivid has no progressive ${width}x${height} DV timings on $dev"
+    v4l2-ctl -d "$dev" --set-dv-bt-timings "index=$index" >/dev/null ||
+      fail "cannot set DV timings $index on $dev"
+  done
+  v4l2-ctl -d "$OUT" --set-fmt-video-out="width=$width,height=$height,pixelformat=GREY" ||
+    fail "vivid output refuses GREY ${width}x${height}"
+  ctl "$CAP" loop_video=1
+  ctl "$CAP" osd_text_mode=2
+}
+
 # vivid_unload: removes vivid, retrying while a process still holds one of its devices.
 vivid_unload() {
   wait_for 5 rmmod vivid 2>/dev/null

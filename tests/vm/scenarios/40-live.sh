@@ -6,24 +6,7 @@ RECIPE=default
 
 [ -e "$DATA/live.missing" ] && fail "no input frames: $(cat "$DATA/live.missing")"
 read -r width height count <"$DATA/live/size"
-vivid_load num_inputs=1 input_types=0x03 num_outputs=1 output_types=0x01
-
-# DV timings of the frame size on both sides, so the loop copies without scaling.
-timing_index() {
-  v4l2-ctl -d "$1" --list-dv-timings | awk -v w="$width" -v h="$height" '
-    /Index:/ { i = $2 } /Active width:/ { aw = $3 } /Active height:/ { ah = $3 }
-    /Frame format: progressive/ && aw == w && ah == h && !found { print i; found = 1 }'
-}
-for dev in "$CAP" "$OUT"; do
-  index="$(timing_index "$dev")"
-  [ -n "$index" ] || fail "vivid has no progressive ${width}x${height} DV timings on $dev"
-  v4l2-ctl -d "$dev" --set-dv-bt-timings "index=$index" >/dev/null || fail "cannot set DV timings $index on $dev"
-done
-v4l2-ctl -d "$OUT" --set-fmt-video-out="width=$width,height=$height,pixelformat=GREY" ||
-  fail "vivid output refuses GREY ${width}x${height}"
-# No on-screen text over the looped picture.
-ctl "$CAP" loop_video=1
-ctl "$CAP" osd_text_mode=2
+vivid_hdmi_loop "$width" "$height"
 
 # Each frame repeated for about half a second of vivid's 60 fps, so a slow daemon still sees
 # them change; the output loops the file forever.

@@ -8,21 +8,7 @@
 [ -e "$DATA/board.missing" ] && fail "no board frames: $(cat "$DATA/board.missing")"
 count="$(cat "$DATA/board/count")"
 width=640 height=480
-vivid_load num_inputs=1 input_types=0x03 num_outputs=1 output_types=0x01
-timing_index() {
-  v4l2-ctl -d "$1" --list-dv-timings | awk -v w="$width" -v h="$height" '
-    /Index:/ { i = $2 } /Active width:/ { aw = $3 } /Active height:/ { ah = $3 }
-    /Frame format: progressive/ && aw == w && ah == h && !found { print i; found = 1 }'
-}
-for dev in "$CAP" "$OUT"; do
-  index="$(timing_index "$dev")"
-  [ -n "$index" ] || fail "vivid has no progressive ${width}x${height} DV timings on $dev"
-  v4l2-ctl -d "$dev" --set-dv-bt-timings "index=$index" >/dev/null || fail "cannot set DV timings $index on $dev"
-done
-v4l2-ctl -d "$OUT" --set-fmt-video-out="width=$width,height=$height,pixelformat=GREY" ||
-  fail "vivid output refuses GREY ${width}x${height}"
-ctl "$CAP" loop_video=1
-ctl "$CAP" osd_text_mode=2
+vivid_hdmi_loop "$width" "$height"
 
 camera_config calib "$CAP" GREY "$width" "$height" 0
 start calib honeycombd calibrate --device "$CAP" --config "$T/calib.toml" \
