@@ -178,3 +178,44 @@ fn dev_set_meets_the_targets() {
         assert!(s.edge_r() >= edges, "{stem}: edge R {:.4}", s.edge_r());
     }
 }
+
+#[test]
+fn a_reused_detector_learns_the_ridge_distance_and_detects_as_a_fresh_one() {
+    let Some(dir) = dev_dir() else {
+        eprintln!("shared dev set not found; skipped");
+        return;
+    };
+    let params = GraphParams::default();
+    let mut reused = GraphDetector::new(&params);
+    // Small cells want another ridge distance than the configured one, and large cells a
+    // third: the detector must follow the block it sees, frame by frame.
+    let order = [
+        "small_cells_1",
+        "small_cells_2",
+        "large_cells_1",
+        "small_cells_1",
+    ];
+    let mut passes = Vec::new();
+    for stem in order {
+        let img = image::open(dir.join(format!("{stem}.png")))
+            .unwrap()
+            .into_luma8();
+        let mut trace = Trace::timings_only();
+        let got = reused.detect(&img, &mut trace);
+        let fresh = GraphDetector::new(&params).detect(&img, &mut Trace::default());
+        assert_eq!(
+            serde_json::to_string(&got).unwrap(),
+            serde_json::to_string(&fresh).unwrap(),
+            "{stem}: the reused detector's result differs from a fresh one's"
+        );
+        passes.push(
+            trace
+                .timings_ms
+                .iter()
+                .any(|(name, _)| name == "first_pass"),
+        );
+    }
+    // Two passes on the first frame and on each change of cell size; one on a frame whose
+    // cells are those of the frame before.
+    assert_eq!(passes, [true, false, true, true], "{order:?}");
+}

@@ -147,6 +147,9 @@ pub struct GraphDetector {
     positions: Vec<[f64; 2]>,
     degree: Vec<u32>,
     ids: Vec<u32>,
+    /// The ridge distance the last frame's cells wanted over the configured one, tried first
+    /// on the next frame.
+    learned_radius: Option<u32>,
 }
 
 impl GraphDetector {
@@ -171,6 +174,7 @@ impl GraphDetector {
             positions: Vec::new(),
             degree: Vec::new(),
             ids: Vec::new(),
+            learned_radius: None,
         }
     }
 }
@@ -209,17 +213,31 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
 
 impl Detect for GraphDetector {
     /// Detects with the configured ridge distance and, when the cells found say that another
-    /// one suits them (see `radius_for_cells`), once more with that one; a camera whose config
-    /// already holds the right distance (as `tune` writes it) pays for one pass only.
+    /// one suits them (see `radius_for_cells`), once more with that one. A camera sees the
+    /// same block frame after frame, so the distance its cells wanted is tried first on the
+    /// next frame and kept while the cells found with it still want it: only the first frame
+    /// (and a new block of other cells) pays for two passes, with or without a config that
+    /// holds the right distance (as `tune` writes it).
     fn detect(&mut self, gray: &GrayImage, trace: &mut Trace) -> Detection {
         let started = Instant::now();
         let configured = self.params.ridge_radius_px;
+        if let Some(learned) = self.learned_radius {
+            let det = self.detect_with_radius(gray, trace, learned);
+            if radius_for_cells(&det, configured, &mut self.lengths) == Some(learned) {
+                return det;
+            }
+            self.learned_radius = None;
+            trace.images.clear();
+            trace.timings_ms.clear();
+            trace.time("first_pass", started);
+        }
         let det = self.detect_with_radius(gray, trace, configured);
         match radius_for_cells(&det, configured, &mut self.lengths) {
             Some(radius) => {
                 trace.images.clear();
                 trace.timings_ms.clear();
                 trace.time("first_pass", started);
+                self.learned_radius = Some(radius);
                 self.detect_with_radius(gray, trace, radius)
             }
             None => det,
