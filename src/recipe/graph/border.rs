@@ -1,12 +1,14 @@
 //! The ridge response in the band along the frame border, where the neighbours at distance
 //! `d` of [`super::ridge::ridge_response`] fall outside the image. Without it every wall stops
 //! `d` pixels short of the border, so nodes between `d` and the truth margin are lost or
-//! replaced by wall ends a few pixels off, and the short walls joining them are missing.
+//! replaced by wall ends a few pixels off, and the short walls joining them are missing; and a
+//! wall running along the border within `d` of it must respond too, or the junction where it
+//! meets a wall from inside is placed as that wall's end.
 
 /// Fills the ridge response (same definition as [`super::ridge::ridge_response`]) of the
-/// pixels closer than `d` to the border, with neighbour coordinates clamped into the image:
-/// the clamped neighbour is the last pixel before the border, which lies beside a wall that
-/// does not touch the border itself. `out` must already hold the interior response.
+/// pixels closer than `d` to the border, where a direction whose neighbour on one side lies
+/// outside the image is tested on its other side alone. `out` must already hold the interior
+/// response.
 ///
 /// ```
 /// use imageproc::gray_image;
@@ -29,7 +31,8 @@ pub fn ridge_response_band(
     out: &mut [u8],
 ) {
     let (w, h, di) = (width as isize, height as isize, d as isize);
-    let at = |x: isize, y: isize| src[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize] as i16;
+    let inside = |x: isize, y: isize| x >= 0 && y >= 0 && x < w && y < h;
+    let at = |x: isize, y: isize| src[(y * w + x) as usize] as i16;
     for y in 0..h {
         let in_band_row = y < di || y >= h - di;
         let mut x = 0;
@@ -42,14 +45,21 @@ pub fn ridge_response_band(
             let c = at(x, y);
             let mut best = 0i16;
             for (dx, dy) in [(1, 0), (0, 1), (1, 1), (1, -1)] {
-                let a = at(x - dx * di, y - dy * di);
-                let b = at(x + dx * di, y + dy * di);
-                let r = if bright {
-                    (c - a).min(c - b)
-                } else {
-                    (a - c).min(b - c)
-                };
-                best = best.max(r);
+                // A side that falls outside the image is not seen: the test takes the other
+                // side alone. Clamped onto the last pixel instead, it would land on a wall
+                // that runs along the border within `d` of it, and such a wall (the two
+                // walls of a junction just inside the border) never responded.
+                let sides = [(x - dx * di, y - dy * di), (x + dx * di, y + dy * di)];
+                let mut r = i16::MAX;
+                for (sx, sy) in sides {
+                    if inside(sx, sy) {
+                        let v = at(sx, sy);
+                        r = r.min(if bright { c - v } else { v - c });
+                    }
+                }
+                if r != i16::MAX {
+                    best = best.max(r);
+                }
             }
             out[(y * w + x) as usize] = best.max(0) as u8;
             x += 1;

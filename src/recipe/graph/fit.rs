@@ -15,7 +15,8 @@ pub struct WallLine {
     pub contrast: f32,
     /// RMS distance of the ridge points from the line, in pixels.
     pub residual: f32,
-    /// Share of the samples along the wall where a ridge was found.
+    /// Share of the profiles along the wall, of those inside the image, where a ridge was
+    /// found.
     pub support: f32,
     /// Mean width of the ridge's run above its cut, pixels: the foil alone, or the foil and
     /// the band of inner face that perspective shows beside it.
@@ -146,15 +147,16 @@ pub fn sample_run(
 }
 
 /// The samples `k0..=k1` of a profile of `2 * half + 1` samples centred on `centre` in steps
-/// of `step` that [`sample_run`] can read, or `None` when fewer than two lie inside on either
-/// side of the centre (no room to see the ridge fall).
+/// of `step` that [`sample_run`] can read, or `None` when none lies inside on either side of
+/// the centre (no room to see the ridge fall).
 ///
 /// ```
 /// use honeycombd::recipe::graph::fit::samples_inside;
 /// assert_eq!(samples_inside(20, 20, (10.0, 10.0), (1.0, 0.0), 4), Some((0, 8)));
 /// // 3 px from the right border: the samples from x = 19 on are left out.
 /// assert_eq!(samples_inside(20, 20, (16.0, 10.0), (1.0, 0.0), 4), Some((0, 6)));
-/// assert_eq!(samples_inside(20, 20, (17.5, 10.0), (1.0, 0.0), 4), None);
+/// assert_eq!(samples_inside(20, 20, (17.5, 10.0), (1.0, 0.0), 4), Some((0, 5)));
+/// assert_eq!(samples_inside(20, 20, (18.5, 10.0), (1.0, 0.0), 4), None);
 /// ```
 pub fn samples_inside(
     width: usize,
@@ -189,7 +191,7 @@ pub fn samples_inside(
     while hi < h && inside(hi + 1) {
         hi += 1;
     }
-    (lo <= -2 && hi >= 2).then_some(((lo + h) as usize, (hi + h) as usize))
+    (lo <= -1 && hi >= 1).then_some(((lo + h) as usize, (hi + h) as usize))
 }
 
 /// Distance in pixels between profiles along a wall. Every second pixel: the line fit
@@ -277,7 +279,7 @@ pub fn fit_walls(
         };
         scratch.clear();
         let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
-        let (mut edge_sum, mut edges) = (0f32, 0u32);
+        let (mut edge_sum, mut edges, mut sampled) = (0f32, 0u32, 0usize);
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
@@ -294,6 +296,7 @@ pub fn fit_walls(
             else {
                 continue;
             };
+            sampled += 1;
             let from = (
                 px - (half_steps - k0) as f32 * nx,
                 py - (half_steps - k0) as f32 * ny,
@@ -350,7 +353,9 @@ pub fn fit_walls(
                     uy,
                     contrast: contrast_sum / scratch.len() as f32,
                     residual: (r2 / sw.max(1e-6)).sqrt(),
-                    support: scratch.len() as f32 / count as f32,
+                    // Profiles past the frame border are no evidence against the wall: a
+                    // wall that leaves the image keeps the support of the part inside.
+                    support: scratch.len() as f32 / sampled.max(1) as f32,
                     width: width_sum / scratch.len() as f32,
                     mid_offset: mid_sum / scratch.len() as f32,
                     edge_offset: if edges > 0 {
