@@ -26,6 +26,14 @@ pub struct WallLine {
     /// Mean offset, along the normal (-uy, ux), of the run's outer edge (the side away from
     /// the principal point) from the ridge centre; see [`outer_edge`].
     pub edge_offset: f32,
+    /// The line through the runs' outer edges (point, unit direction along the wall's), and
+    /// how many profiles gave one: the top edge's own direction, which the band beside it
+    /// does not turn (see [`place_on_top_edges`]).
+    pub edge_line: [f32; 4],
+    pub edges: u32,
+    /// Mean distance of the runs' outer edges outside the darkest point next to them (the
+    /// foil): the blurred foil's half width, which no band beside it changes.
+    pub edge_depth: f32,
 }
 
 impl WallLine {
@@ -62,6 +70,8 @@ pub struct FitParams {
 #[derive(Debug, Default)]
 pub struct FitScratch {
     points: Vec<[f32; 3]>,
+    /// The runs' outer edges, weighted like the ridge points.
+    edge_points: Vec<[f32; 3]>,
     profile: Vec<f32>,
     /// Normal equations per node of [`place_nodes`].
     normals: Vec<[f64; 5]>,
@@ -223,6 +233,7 @@ pub fn fit_walls(
     let gray = gray.as_raw().as_slice();
     let FitScratch {
         points: scratch,
+        edge_points,
         profile,
         ..
     } = scratch;
@@ -278,8 +289,10 @@ pub fn fit_walls(
             -1.0
         };
         scratch.clear();
+        edge_points.clear();
         let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
         let (mut edge_sum, mut edges, mut sampled) = (0f32, 0u32, 0usize);
+        let (mut depth_sum, mut depths) = (0f32, 0u32);
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
@@ -319,6 +332,12 @@ pub fn fit_walls(
                 if let Some(e) = outer_edge(profile, &r, outward > 0.0) {
                     edge_sum += e - r.centre;
                     edges += 1;
+                    let off = e + k0 as f32 - reach;
+                    edge_points.push([px + off * nx, py + off * ny, r.height]);
+                    if let Some(foil) = peak_inside(profile, e, outward > 0.0) {
+                        depth_sum += (e - foil).abs();
+                        depths += 1;
+                    }
                 }
             }
         }
@@ -333,6 +352,9 @@ pub fn fit_walls(
             width: 0.0,
             mid_offset: 0.0,
             edge_offset: 0.0,
+            edge_line: [0.0; 4],
+            edges: 0,
+            edge_depth: 0.0,
         };
         if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
@@ -363,7 +385,21 @@ pub fn fit_walls(
                     } else {
                         0.0
                     },
+                    edge_line: [0.0; 4],
+                    edges: 0,
+                    edge_depth: if depths > 0 {
+                        depth_sum / depths as f32
+                    } else {
+                        0.0
+                    },
                 };
+                if edge_points.len() >= 3 {
+                    if let Some((x, y, dx, dy)) = fit_line(edge_points) {
+                        let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
+                        result.edge_line = [x, y, flip * dx, flip * dy];
+                        result.edges = edge_points.len() as u32;
+                    }
+                }
             }
         }
         lines.push(result);
@@ -560,19 +596,56 @@ pub fn outer_edge(profile: &[f32], run: &Ridge, outward_up: bool) -> Option<f32>
     Some(if outward_up { e } else { (n - 1) as f32 - e })
 }
 
-/// Puts each accepted dark wall (`keep`) on its top edge, from the outer edge of its run;
-/// returns the run's outer edge beyond the line's centre that the frame's central walls
-/// show (0 when there are too few of them, and nothing moves).
+/// The sub-pixel position (parabola through the highest sample and its neighbours) of the
+/// highest sample of `profile` within 2 samples inside `edge` (`outward_up`: outward is toward
+/// higher indices), or `None` when that sample has no neighbour on either side.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::peak_inside;
+/// // A blurred foil centred on 3.25 with its outer flank crossing half height at 4.2.
+/// let p = [0.0, 10.0, 70.0, 100.0, 90.0, 30.0, 0.0];
+/// let foil = peak_inside(&p, 4.2, true).unwrap();
+/// assert!((foil - 3.25).abs() < 0.01, "{foil}");
+/// ```
+pub fn peak_inside(profile: &[f32], edge: f32, outward_up: bool) -> Option<f32> {
+    let n = profile.len();
+    let (lo, hi) = if outward_up {
+        ((edge - 2.0).ceil().max(1.0) as usize, edge.floor() as usize)
+    } else {
+        (edge.ceil() as usize, (edge + 2.0).floor() as usize)
+    };
+    let hi = hi.min(n.saturating_sub(2));
+    let lo = lo.max(1);
+    if lo > hi {
+        return None;
+    }
+    let k = (lo..=hi).fold(
+        lo,
+        |best, k| if profile[k] > profile[best] { k } else { best },
+    );
+    let (a, b, c) = (profile[k - 1], profile[k], profile[k + 1]);
+    let curvature = a - 2.0 * b + c;
+    if curvature >= 0.0 {
+        return None;
+    }
+    Some(k as f32 + (0.5 * (a - c) / curvature).clamp(-0.5, 0.5))
+}
+
+/// Puts each accepted dark wall (`keep`) on its top edge, from the outer edges of its runs;
+/// returns the blurred foil's half width that the frame's central walls show (0 when there
+/// are too few of them, and nothing moves).
 ///
 /// On a light table the cut edge of a foil is the darkest thing across a wall, and the band
 /// of inner face that a tall block shows beside it lies on the side toward the principal
 /// point (see [`super::ridge::add_outward_step`]); the band joins the ridge and pulls its
 /// centre inward, growing with the wall's distance from that point, while the run's outer
 /// edge stays at the top edge's centre plus the blurred edge's half width. That half width
-/// is measured on the walls passing close to the centre, where there is no band and the
-/// ridge's centre is the top edge's; every other wall is placed that far inside its outer
-/// edge. `centre` is the vanishing point of the walls' vertical faces (see
-/// [`vanishing_point`]).
+/// is measured on the walls passing close to the centre, where there is no band, as the
+/// outer edge's distance from the darkest point inside it (the foil; the ridge's centroid
+/// leans into what little band there is: 0.1-0.2 px more); every other wall is put on the
+/// line through its runs' outer edges (the band beside a top edge turns the ridge's line
+/// by degrees on short walls, not the edge's), that far inside. `centre` is the vanishing
+/// point of the walls' vertical faces (see [`vanishing_point`]).
 pub fn place_on_top_edges(
     lines: &mut [WallLine],
     keep: &[bool],
@@ -601,9 +674,8 @@ pub fn place_on_top_edges(
     let mut counts = [0u32; STEPS];
     for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
         let g = l.offset_from(centre);
-        if g.abs() < central {
-            let out = l.edge_offset * g.signum();
-            counts[((out * 16.0).max(0.0) as usize).min(STEPS - 1)] += 1;
+        if g.abs() < central && l.edge_depth > 0.0 {
+            counts[((l.edge_depth * 16.0) as usize).min(STEPS - 1)] += 1;
         }
     }
     let total: u32 = counts.iter().sum();
@@ -616,8 +688,13 @@ pub fn place_on_top_edges(
         if g.abs() < central || l.edge_offset == 0.0 {
             continue;
         }
-        let shift = l.edge_offset - half_width * g.signum();
-        l.move_along_normal(shift);
+        if l.edges >= 3 {
+            [l.cx, l.cy, l.ux, l.uy] = l.edge_line;
+            l.move_along_normal(-half_width * g.signum());
+        } else {
+            let shift = l.edge_offset - half_width * g.signum();
+            l.move_along_normal(shift);
+        }
     }
     half_width
 }
@@ -1074,6 +1151,9 @@ mod tests {
             width: 2.0,
             mid_offset: 0.0,
             edge_offset: 0.0,
+            edge_line: [0.0; 4],
+            edges: 0,
+            edge_depth: 0.0,
         };
         let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
         let mut out = Vec::new();

@@ -118,6 +118,11 @@ impl GraphParams {
 /// bright panel (the 3D light-table frames: 14-25; drawn backlit walls of 2-3 px: 43-61).
 const FAINT_WALLS: u8 = 35;
 
+/// How far from its end nodes a faint foil's profiles start, pixels: past the blurred foil
+/// of the wall that meets it there. (3D light-table dev frames, 1280×960: trim 1-2 px node
+/// F1 0.95-0.99, 3 px 0.92-0.99, the thickness-based 6.5 px 0.89-0.98.)
+const FAINT_TRIM_PX: f32 = 1.5;
+
 /// A vanishing point estimated this share of the half diagonal or more from the one the walls
 /// were found with has them found again; nearer, only their placement takes it. (A camera
 /// leaning 1° puts the point ~100 px from the principal point at these focal lengths; the
@@ -396,7 +401,14 @@ impl GraphDetector {
         let started = Instant::now();
         let p = &self.params;
         let fit_params = fit::FitParams {
-            trim: thickness + 1.0,
+            // Faint foils' thickness counts the bands of inner face beside them (area over
+            // skeleton length 5-6 px for foils of 0.5 px), and a trim from it left 4 profiles
+            // over the middle 6 px of a 15 px wall: lines turned by 5-30°.
+            trim: if self.faint {
+                FAINT_TRIM_PX
+            } else {
+                thickness + 1.0
+            },
             half_width: 0.9 * thickness + 1.2,
             min_contrast: p.min_contrast as f32,
             // A seam is narrower than a foil; where cells are large enough to resolve it,
