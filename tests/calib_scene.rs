@@ -15,6 +15,11 @@ use pty_bridge::bridge;
 use honeycombd::calib::corners::find_grid;
 use honeycombd::calib::{CalibrationConfig, Mapping};
 use honeycombd::link::pty_pair;
+use honeycombd::recipe::graph::{GraphDetector, GraphParams};
+use honeycombd::recipe::{Detect, Trace};
+use honeycombd::tools::eval;
+use honeycombd::tools::synth::scene::Scene;
+use honeycombd::tools::synth::scene3d::{render_block, View};
 use nalgebra::{DMatrix, DVector};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -545,6 +550,28 @@ fn synth_scene_calibrate_replay_link_controller_in_millimetres() {
         "{}",
         row(&f)
     );
+}
+
+/// Scene 6's block at 640×480, without the calibration: a face sheet under 12.5 mm cells of a
+/// 12 mm block, lit by a key light, so the walls' shadows on the bright sheet are dark bands
+/// of 8-15 px beside thin bright top edges. Voting the polarity at the ridge distance (5 px)
+/// took the shadows for dark walls (main before: node F1 0.34, RMS 4.3 px); voting at the
+/// reach of a top edge finds the bright walls (measured: F1 0.676, RMS 1.79 px). Floors from
+/// the measured figures, far from issue 15's targets: the walls that show only as the step
+/// from a shadow to the lit sheet are not found yet (docs/results.md).
+#[test]
+fn a_face_sheet_lit_from_above_has_bright_walls() {
+    let scene = Scene::draw(6, [640, 480]).unwrap();
+    let view = View {
+        camera: scene.camera,
+        pose: scene.table,
+    };
+    let (gray, truth) = render_block("3d_above", 6, &view, scene.block_height_mm, 0).unwrap();
+    let det = GraphDetector::new(&GraphParams::default()).detect(&gray, &mut Trace::default());
+    let m = eval::score(&det, &truth).metrics();
+    println!("scene 6 block, 640x480: {m:?}");
+    assert!(m.node_f1.unwrap() >= 0.62, "{m:?}");
+    assert!(m.node_rms_px.unwrap() <= 2.1, "{m:?}");
 }
 
 /// `benches/calib_table.sh`: CALIB_SEEDS (e.g. "1 2 3 4 5") at CALIB_SIZE (default

@@ -331,7 +331,8 @@ impl GraphDetector {
             &mut self.smooth_tmp,
             &mut self.smoothed,
         );
-        let bright = ridge::walls_are_bright(&self.smoothed, w, h, d, &mut self.vote_rows);
+        let vote = d.min(ridge::VOTE_DISTANCE);
+        let bright = ridge::walls_are_bright(&self.smoothed, w, h, vote, &mut self.vote_rows);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
         // Faint dark walls (foils on a light table, whose Otsu split of the ridge response

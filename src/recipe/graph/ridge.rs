@@ -232,10 +232,19 @@ fn first_false(lo: usize, hi: usize, holds: impl Fn(usize) -> bool) -> usize {
     lo
 }
 
+/// Distance at which the polarity is voted (at most the ridge distance): the reach of a top
+/// edge, a foil of 0.4-3 px under the optics' blur. A band wider than twice the distance gives
+/// no ridge response, so shadows of the walls on a face sheet lit from above (dark bands of
+/// 8-15 px) and lit inner faces do not outvote the thin bright edges beside them (at 5 px the
+/// shadows did: scene seed 6, dark 49.1 against bright 45.6; at 2 px bright 20.7 against
+/// 16.3). Walls of drawn frames up to 7.6 px wide, light-table foils and blurred foils keep
+/// their polarity at 2 px (dev set, presets, 3D presets).
+pub const VOTE_DISTANCE: usize = 2;
+
 /// Decides the polarity: `true` when walls are brighter than their surroundings. Votes with
-/// the strong tail of the ridge response of both polarities on every eighth row: cell
-/// interiors are wide plateaus and give no response in either polarity, walls give a strong one
-/// only in theirs. `scratch` holds one row of each polarity's response.
+/// the strong tail of the ridge response at distance `d` of both polarities on every eighth
+/// row: cell interiors are wide plateaus and give no response in either polarity, walls give a
+/// strong one only in theirs. `scratch` holds one row of each polarity's response.
 ///
 /// ```
 /// use imageproc::gray_image;
