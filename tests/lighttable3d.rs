@@ -1,9 +1,9 @@
 //! The `graph` recipe on ray-cast light-table frames (`synth` presets `3d_table`, `3d_deep`,
 //! `3d_blur` odd seeds): faint sub-pixel foils on a bright panel and the bands of inner face
 //! that perspective shows beside every top edge away from the centre. Floors hold what the
-//! light-table path (outward step response, top-edge placement) gives on small frames of the
-//! development seeds; they are far from issue 15's targets (see docs/results.md). Also: frames
-//! with no block or no sharp top face get a low confidence.
+//! light-table path (outward step response, top edges fitted on the runs' outer edges) gives
+//! on small frames of the development seeds; they are short of issue 15's targets (see
+//! docs/results.md). Also: frames with no block or no sharp top face get a low confidence.
 
 use honeycombd::map::Confidence;
 use honeycombd::recipe::graph::{GraphDetector, GraphParams};
@@ -37,10 +37,13 @@ fn detect_3d(preset: &str, seed: u64) -> eval::Metrics {
 
 #[test]
 fn light_table_frames_are_found_above_their_floors() {
-    // (preset, seed, node F1, edge recall, node RMS px, |mean radial| px)
+    // (preset, seed, node F1, edge recall, node RMS px, |mean radial| px). Measured with the
+    // top edges fitted on the runs' outer edges: 3d_table F1 0.997, R 0.983, RMS 0.761,
+    // radial -0.617; 3d_deep F1 0.994, R 0.991, RMS 0.526, radial -0.326 (the floors were
+    // F1 0.95 and 0.99, RMS 1.4 and 0.7).
     let floors = [
-        ("3d_table", 11, 0.95, 0.88, 1.4, 0.85),
-        ("3d_deep", 11, 0.99, 0.98, 0.7, 0.45),
+        ("3d_table", 11, 0.99, 0.97, 0.9, 0.7),
+        ("3d_deep", 11, 0.985, 0.98, 0.65, 0.4),
     ];
     for (preset, seed, f1, edge_r, rms, radial) in floors {
         let m = detect_3d(preset, seed);
@@ -76,16 +79,16 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
         println!("{:?}: {m:?}", params.vanishing_point);
         m
     };
-    // Estimated from the frame's bands (measured: F1 0.948, RMS 0.480 px).
+    // Estimated from the frame's bands (measured: F1 0.952, RMS 0.409 px).
     let m = score(&GraphParams::default());
     assert!(m.node_f1.unwrap() >= 0.93, "estimated: F1 {:?}", m.node_f1);
     assert!(
-        m.node_rms_px.unwrap() <= 0.6,
+        m.node_rms_px.unwrap() <= 0.5,
         "estimated: RMS {:?}",
         m.node_rms_px
     );
     // From the true camera, as a config with its [calibration] gives it (measured: F1
-    // 0.990, RMS 0.371 px, radial -0.036 px).
+    // 0.993, RMS 0.422 px, radial -0.061 px).
     let toml = honeycombd::tools::synth::scene3d::truth_calibration_toml(&truth).unwrap();
     let config = honeycombd::daemon::config::Config::parse(&toml).unwrap();
     assert!(config.recipe.graph.vanishing_point.is_some());
