@@ -48,18 +48,38 @@ pub fn ridge_response_band(
                 // A side that falls outside the image is not seen: the test takes the other
                 // side alone. Clamped onto the last pixel instead, it would land on a wall
                 // that runs along the border within `d` of it, and such a wall (the two
-                // walls of a junction just inside the border) never responded.
-                let sides = [(x - dx * di, y - dy * di), (x + dx * di, y + dy * di)];
-                let mut r = i16::MAX;
-                for (sx, sy) in sides {
-                    if inside(sx, sy) {
-                        let v = at(sx, sy);
-                        r = r.min(if bright { c - v } else { v - c });
+                // walls of a junction just inside the border) never responded. Alone, the
+                // side seen must fall by a quarter of that within two pixels: a ridge does,
+                // a bright region reaching the border (the table beside a block) does not.
+                let fall = |sx: isize, sy: isize| {
+                    let v = at(sx, sy);
+                    if bright {
+                        c - v
+                    } else {
+                        v - c
                     }
-                }
-                if r != i16::MAX {
-                    best = best.max(r);
-                }
+                };
+                let (a, b) = ((-dx, -dy), (dx, dy));
+                let r = match (
+                    inside(x + a.0 * di, y + a.1 * di),
+                    inside(x + b.0 * di, y + b.1 * di),
+                ) {
+                    (true, true) => {
+                        fall(x + a.0 * di, y + a.1 * di).min(fall(x + b.0 * di, y + b.1 * di))
+                    }
+                    (false, false) => continue,
+                    (seen_a, _) => {
+                        let (sx, sy) = if seen_a { a } else { b };
+                        let far = fall(x + sx * di, y + sy * di);
+                        let near = fall(x + sx * 2.min(di), y + sy * 2.min(di));
+                        if 4 * near >= far {
+                            far
+                        } else {
+                            0
+                        }
+                    }
+                };
+                best = best.max(r);
             }
             out[(y * w + x) as usize] = best.max(0) as u8;
             x += 1;
@@ -71,6 +91,29 @@ pub fn ridge_response_band(
 mod tests {
     use super::*;
     use crate::recipe::graph::ridge::ridge_response;
+
+    #[test]
+    fn a_wall_along_the_border_responds_and_a_bright_region_reaching_it_does_not() {
+        // 16×8, bright walls (polarity true), d = 4: a wall on column 14, one pixel from
+        // the right border; and, in a second frame, a bright region over columns 10-15.
+        let (w, h, d) = (16usize, 8usize, 4usize);
+        let frame = |lit: &dyn Fn(usize) -> bool| {
+            let img: Vec<u8> = (0..w * h)
+                .map(|i| if lit(i % w) { 150 } else { 30 })
+                .collect();
+            let mut out = Vec::new();
+            ridge_response(&img, w, h, d, true, &mut out);
+            ridge_response_band(&img, w, h, d, true, &mut out);
+            out
+        };
+        let wall = frame(&|x| x == 14);
+        assert_eq!(wall[4 * w + 14], 120);
+        assert_eq!(wall[4 * w + 12], 0);
+        let region = frame(&|x| x >= 10);
+        for x in 13..w {
+            assert_eq!(region[4 * w + x], 0, "column {x} of the region");
+        }
+    }
 
     #[test]
     fn walls_along_each_border_respond_and_the_interior_is_kept() {
