@@ -624,6 +624,11 @@ fn the_picture_shades_map_nodes_by_age_and_hidden_ones_are_old() {
     let (hidden, open): (Vec<_>, Vec<_>) = snapshot
         .nodes
         .iter()
+        // A junction whose walls the frame border cuts may lie a fraction of a pixel outside
+        // the picture; it has no pixel to be looked at.
+        .filter(|n| {
+            n.x_px.round() >= 0.0 && n.x_px.round() < f64::from(width) && n.y_px.round() >= 0.0
+        })
         .filter(|n| (n.x_px - third).abs() > 15.0 && n.y_px < f64::from(height) * 0.8)
         .partition(|n| n.x_px > third);
     assert!(
