@@ -38,12 +38,13 @@ fn detect_3d(preset: &str, seed: u64) -> eval::Metrics {
 #[test]
 fn light_table_frames_are_found_above_their_floors() {
     // (preset, seed, node F1, edge recall, node RMS px, |mean radial| px). Measured with the
-    // top edges fitted on the runs' outer edges: 3d_table F1 0.997, R 0.983, RMS 0.761,
-    // radial -0.617; 3d_deep F1 0.994, R 0.991, RMS 0.526, radial -0.326 (the floors were
-    // F1 0.95 and 0.99, RMS 1.4 and 0.7).
+    // top edges placed inside the runs' outer edges by the half width less each wall's own
+    // band pull: 3d_table F1 0.997, R 0.983, RMS 0.443, radial -0.049; 3d_deep F1 0.995,
+    // R 0.993, RMS 0.342, radial +0.132 (with one half width for every wall: RMS 0.761 and
+    // 0.526, radial -0.617 and -0.326; the floors were RMS 0.9 and 0.65, radial 0.7 and 0.4).
     let floors = [
-        ("3d_table", 11, 0.99, 0.97, 0.9, 0.7),
-        ("3d_deep", 11, 0.985, 0.98, 0.65, 0.4),
+        ("3d_table", 11, 0.99, 0.975, 0.55, 0.15),
+        ("3d_deep", 11, 0.99, 0.985, 0.45, 0.25),
     ];
     for (preset, seed, f1, edge_r, rms, radial) in floors {
         let m = detect_3d(preset, seed);
@@ -79,7 +80,7 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
         println!("{:?}: {m:?}", params.vanishing_point);
         m
     };
-    // Estimated from the frame's bands (measured: F1 0.952, RMS 0.409 px).
+    // Estimated from the frame's bands (measured: F1 0.980, RMS 0.398 px).
     let m = score(&GraphParams::default());
     assert!(m.node_f1.unwrap() >= 0.93, "estimated: F1 {:?}", m.node_f1);
     assert!(
@@ -88,7 +89,7 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
         m.node_rms_px
     );
     // From the true camera, as a config with its [calibration] gives it (measured: F1
-    // 0.993, RMS 0.422 px, radial -0.061 px).
+    // 0.993, RMS 0.404 px, radial -0.070 px).
     let toml = honeycombd::tools::synth::scene3d::truth_calibration_toml(&truth).unwrap();
     let config = honeycombd::daemon::config::Config::parse(&toml).unwrap();
     assert!(config.recipe.graph.vanishing_point.is_some());

@@ -34,6 +34,11 @@ pub struct WallLine {
     /// Mean distance of the runs' outer edges outside the darkest point next to them (the
     /// foil): the blurred foil's half width, which no band beside it changes.
     pub edge_depth: f32,
+    /// Mean, over the profiles, of the level 3 px inside the foil over the foil's height,
+    /// both above the low outside the outer edge: how dark the band of inner face beside the
+    /// top edge is against the foil (with a wide blur, also the foil's own tail); see
+    /// [`band_ratio`].
+    pub band_ratio: f32,
 }
 
 impl WallLine {
@@ -293,6 +298,7 @@ pub fn fit_walls(
         let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
         let (mut edge_sum, mut edges, mut sampled) = (0f32, 0u32, 0usize);
         let (mut depth_sum, mut depths) = (0f32, 0u32);
+        let mut ratio_sum = 0f32;
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
@@ -337,6 +343,7 @@ pub fn fit_walls(
                     if let Some(foil) = peak_inside(profile, e, outward > 0.0) {
                         depth_sum += (e - foil).abs();
                         depths += 1;
+                        ratio_sum += band_ratio(profile, foil, e, outward > 0.0);
                     }
                 }
             }
@@ -355,6 +362,7 @@ pub fn fit_walls(
             edge_line: [0.0; 4],
             edges: 0,
             edge_depth: 0.0,
+            band_ratio: 0.0,
         };
         if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
@@ -389,6 +397,11 @@ pub fn fit_walls(
                     edges: 0,
                     edge_depth: if depths > 0 {
                         depth_sum / depths as f32
+                    } else {
+                        0.0
+                    },
+                    band_ratio: if depths > 0 {
+                        ratio_sum / depths as f32
                     } else {
                         0.0
                     },
@@ -596,6 +609,55 @@ pub fn outer_edge(profile: &[f32], run: &Ridge, outward_up: bool) -> Option<f32>
     Some(if outward_up { e } else { (n - 1) as f32 - e })
 }
 
+/// The level of `profile` 3 samples inside `foil` (linear interpolation), over the level at
+/// `foil`, both above the profile's low outside `edge` (`outward_up`: outward is toward
+/// higher indices), clamped to 0..=0.8; 0 when the foil does not rise above that low.
+///
+/// Beside a top edge on a light table lies the band of inner face, darker than the panel:
+/// its blurred step adds to the foil's outer flank and moves the flank's halfway crossing
+/// inward (see [`place_on_top_edges`]), the more the darker the band is against the foil.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::band_ratio;
+/// // A foil (100) at sample 4 with its band (30) inside it and the panel (0) outside.
+/// let p = [30.0, 30.0, 30.0, 30.0, 100.0, 0.0, 0.0];
+/// assert_eq!(band_ratio(&p, 4.0, 4.5, true), 0.3);
+/// ```
+pub fn band_ratio(profile: &[f32], foil: f32, edge: f32, outward_up: bool) -> f32 {
+    /// Far enough inside the foil to be past its blurred flank on sharp frames.
+    const INSIDE: f32 = 3.0;
+    /// A sample near the foil's level or above it is more often another wall or a junction
+    /// than a band (on `3d_blur` dev this cap gives RMS 0.945 px, 1.5 gave 0.969).
+    const MAX: f32 = 0.8;
+    let n = profile.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let at = |x: f32| {
+        let x = x.clamp(0.0, (n - 1) as f32);
+        let i = (x.floor() as usize).min(n - 2);
+        let t = x - i as f32;
+        profile[i] * (1.0 - t) + profile[i + 1] * t
+    };
+    let e = (edge.round().max(0.0) as usize).min(n - 1);
+    let outside = if outward_up {
+        &profile[e..]
+    } else {
+        &profile[..=e]
+    };
+    let low = outside.iter().copied().fold(f32::INFINITY, f32::min);
+    let peak = at(foil);
+    if peak - low <= 1e-3 {
+        return 0.0;
+    }
+    let band = at(if outward_up {
+        foil - INSIDE
+    } else {
+        foil + INSIDE
+    });
+    ((band - low) / (peak - low)).clamp(0.0, MAX)
+}
+
 /// The sub-pixel position (parabola through the highest sample and its neighbours) of the
 /// highest sample of `profile` within 2 samples inside `edge` (`outward_up`: outward is toward
 /// higher indices), or `None` when that sample has no neighbour on either side.
@@ -644,7 +706,11 @@ pub fn peak_inside(profile: &[f32], edge: f32, outward_up: bool) -> Option<f32> 
 /// outer edge's distance from the darkest point inside it (the foil; the ridge's centroid
 /// leans into what little band there is: 0.1-0.2 px more); every other wall is put on the
 /// line through its runs' outer edges (the band beside a top edge turns the ridge's line
-/// by degrees on short walls, not the edge's), that far inside. `centre` is the vanishing
+/// by degrees on short walls, not the edge's), that far inside, less what its own band
+/// moved the edge in: the band's blurred step adds to the foil's outer flank, so the
+/// flank's halfway crossing lies nearer the foil the darker the band is against it
+/// ([`WallLine::band_ratio`] beyond the central walls'; on `3d_table` 1.0 px outside the
+/// top edge near the centre, 0.5 px where the band is darkest). `centre` is the vanishing
 /// point of the walls' vertical faces (see [`vanishing_point`]).
 pub fn place_on_top_edges(
     lines: &mut [WallLine],
@@ -661,6 +727,16 @@ pub fn place_on_top_edges(
     /// are walls of 2 px and more, drawn on a backlit panel or lit from above, not a foil
     /// against the panel: their outer edges follow the walls' own width.
     const FAINT: f32 = 80.0;
+    /// Band ratios are counted in steps of 1/128 up to 2.
+    const RATIO_STEPS: f32 = 128.0;
+    /// How far a band pulls the outer edge inward, in px² per unit of band ratio over the
+    /// half width: a sharper foil (smaller half width) is moved more by the same band. Chosen
+    /// on the dev seeds 11-14 of `3d_table`, `3d_deep` and `3d_blur` (2.0 overshoots, before
+    /// the caps: `3d_table` mean radial +0.08, `3d_blur` +0.12 px; a share of the half width instead
+    /// of px² over it overshoots `3d_blur` more).
+    const BAND_PULL: f32 = 1.5;
+    /// The most a band moves an edge in, px: the truth shows 0.5 px on the darkest bands.
+    const MAX_BAND_PULL: f32 = 0.6;
     let central = CENTRAL * reach;
     let mut contrasts = [0u32; STEPS];
     for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
@@ -683,16 +759,27 @@ pub fn place_on_top_edges(
         return 0.0;
     }
     let half_width = (quantile(&counts, 2) as f32 + 0.5) / 16.0;
+    // The central walls' band ratio is the foil's own tail (a wide blur raises it to 0.75,
+    // sharp frames show 0.15); what a wall shows beyond it is its band.
+    let mut ratios = [0u32; STEPS];
+    for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
+        if l.offset_from(centre).abs() < central && l.edge_depth > 0.0 {
+            ratios[((l.band_ratio * RATIO_STEPS) as usize).min(STEPS - 1)] += 1;
+        }
+    }
+    let central_ratio = (quantile(&ratios, 2) as f32 + 0.5) / RATIO_STEPS;
     for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
         let g = l.offset_from(centre);
         if g.abs() < central || l.edge_offset == 0.0 {
             continue;
         }
+        let band = (l.band_ratio - central_ratio).max(0.0);
+        let hw = half_width - (BAND_PULL * band / half_width).min(MAX_BAND_PULL);
         if l.edges >= 3 {
             [l.cx, l.cy, l.ux, l.uy] = l.edge_line;
-            l.move_along_normal(-half_width * g.signum());
+            l.move_along_normal(-hw * g.signum());
         } else {
-            let shift = l.edge_offset - half_width * g.signum();
+            let shift = l.edge_offset - hw * g.signum();
             l.move_along_normal(shift);
         }
     }
@@ -1154,6 +1241,7 @@ mod tests {
             edge_line: [0.0; 4],
             edges: 0,
             edge_depth: 0.0,
+            band_ratio: 0.0,
         };
         let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
         let mut out = Vec::new();
