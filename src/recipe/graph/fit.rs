@@ -28,7 +28,8 @@ pub struct WallLine {
     pub edge_offset: f32,
     /// The line through the runs' outer edges (point, unit direction along the wall's), and
     /// how many profiles gave one: the top edge's own direction, which the band beside it
-    /// does not turn (see [`place_on_top_edges`]).
+    /// does not turn (see [`place_on_top_edges`]). This and the two fields after it are
+    /// measured on dark walls only (the ones that function places), zero on bright walls.
     pub edge_line: [f32; 4],
     pub edges: u32,
     /// Mean distance of the runs' outer edges outside the darkest point next to them (the
@@ -338,12 +339,17 @@ pub fn fit_walls(
                 if let Some(e) = outer_edge(profile, &r, outward > 0.0) {
                     edge_sum += e - r.centre;
                     edges += 1;
-                    let off = e + k0 as f32 - reach;
-                    edge_points.push([px + off * nx, py + off * ny, r.height]);
-                    if let Some(foil) = peak_inside(profile, e, outward > 0.0) {
-                        depth_sum += (e - foil).abs();
-                        depths += 1;
-                        ratio_sum += band_ratio(profile, foil, e, outward > 0.0);
+                    // The top edge's own line, the foil's depth and the band's darkness
+                    // place dark walls only (`place_on_top_edges`); bright walls use the
+                    // edge offset alone, so they skip the cost (~5 % of a drawn frame).
+                    if !bright {
+                        let off = e + k0 as f32 - reach;
+                        edge_points.push([px + off * nx, py + off * ny, r.height]);
+                        if let Some(foil) = peak_inside(profile, e, outward > 0.0) {
+                            depth_sum += (e - foil).abs();
+                            depths += 1;
+                            ratio_sum += band_ratio(profile, foil, e, outward > 0.0);
+                        }
                     }
                 }
             }
