@@ -26,12 +26,12 @@ pub struct WallLine {
     /// Mean offset, along the normal (-uy, ux), of the run's outer edge (the side away from
     /// the principal point) from the ridge centre; see [`outer_edge`].
     pub edge_offset: f32,
-    /// The line through the runs' outer edges (point, unit direction along the wall's), and
-    /// how many profiles gave one: the top edge's own direction, which the band beside it
+    /// The line through the runs' outer edges (point, unit direction along the wall's), when
+    /// three profiles or more gave one: the top edge's own direction, which the band beside it
     /// does not turn (see [`place_on_top_edges`]). This and the two fields after it are
-    /// measured on dark walls only (the ones that function places), zero on bright walls.
-    pub edge_line: [f32; 4],
-    pub edges: u32,
+    /// measured on dark walls only (the ones that function places), none or zero on bright
+    /// walls.
+    pub edge_line: Option<[f32; 4]>,
     /// Mean distance of the runs' outer edges outside the darkest point next to them (the
     /// foil): the blurred foil's half width, which no band beside it changes.
     pub edge_depth: f32,
@@ -365,8 +365,7 @@ pub fn fit_walls(
             width: 0.0,
             mid_offset: 0.0,
             edge_offset: 0.0,
-            edge_line: [0.0; 4],
-            edges: 0,
+            edge_line: None,
             edge_depth: 0.0,
             band_ratio: 0.0,
         };
@@ -399,8 +398,7 @@ pub fn fit_walls(
                     } else {
                         0.0
                     },
-                    edge_line: [0.0; 4],
-                    edges: 0,
+                    edge_line: None,
                     edge_depth: if depths > 0 {
                         depth_sum / depths as f32
                     } else {
@@ -415,8 +413,7 @@ pub fn fit_walls(
                 if edge_points.len() >= 3 {
                     if let Some((x, y, dx, dy)) = fit_line(edge_points) {
                         let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
-                        result.edge_line = [x, y, flip * dx, flip * dy];
-                        result.edges = edge_points.len() as u32;
+                        result.edge_line = Some([x, y, flip * dx, flip * dy]);
                     }
                 }
             }
@@ -781,8 +778,8 @@ pub fn place_on_top_edges(
         }
         let band = (l.band_ratio - central_ratio).max(0.0);
         let hw = half_width - (BAND_PULL * band / half_width).min(MAX_BAND_PULL);
-        if l.edges >= 3 {
-            [l.cx, l.cy, l.ux, l.uy] = l.edge_line;
+        if let Some(edge_line) = l.edge_line {
+            [l.cx, l.cy, l.ux, l.uy] = edge_line;
             l.move_along_normal(-hw * g.signum());
         } else {
             let shift = l.edge_offset - hw * g.signum();
@@ -1243,11 +1240,7 @@ mod tests {
             support: 1.0,
             width: 2.0,
             mid_offset: 0.0,
-            edge_offset: 0.0,
-            edge_line: [0.0; 4],
-            edges: 0,
-            edge_depth: 0.0,
-            band_ratio: 0.0,
+            ..WallLine::default()
         };
         let lines = [line(5.0, 5.25, 1.0, 0.0), line(9.75, 10.0, 0.0, 1.0)];
         let mut out = Vec::new();

@@ -216,6 +216,14 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
     (wanted != configured).then_some(wanted)
 }
 
+/// Forgets the stage images and times of a pass whose result is thrown away, and books its
+/// whole time (from `started`) as `first_pass`.
+fn discard_pass(trace: &mut Trace, started: Instant) {
+    trace.images.clear();
+    trace.timings_ms.clear();
+    trace.time("first_pass", started);
+}
+
 impl Detect for GraphDetector {
     /// Detects with the configured ridge distance and, when the cells found say that another
     /// one suits them (see `radius_for_cells`), once more with that one. A camera sees the
@@ -232,16 +240,12 @@ impl Detect for GraphDetector {
                 return det;
             }
             self.learned_radius = None;
-            trace.images.clear();
-            trace.timings_ms.clear();
-            trace.time("first_pass", started);
+            discard_pass(trace, started);
         }
         let det = self.detect_with_radius(gray, trace, configured);
         match radius_for_cells(&det, configured, &mut self.lengths) {
             Some(radius) => {
-                trace.images.clear();
-                trace.timings_ms.clear();
-                trace.time("first_pass", started);
+                discard_pass(trace, started);
                 self.learned_radius = Some(radius);
                 self.detect_with_radius(gray, trace, radius)
             }
