@@ -15,6 +15,15 @@ fn node_f1(params: &GraphParams, img: &image::GrayImage, truth: &Truth) -> f64 {
     eval::score(&det, truth).node_f1().unwrap_or(0.0)
 }
 
+/// Tunes on `img` alone from the defaults: the tuned parameters, and node F1 against `truth`
+/// with the defaults and with them.
+fn tune_and_score(img: &image::GrayImage, truth: &Truth) -> (GraphParams, f64, f64) {
+    let defaults = GraphParams::default();
+    let (tuned, _) = honeycombd::tools::tune::tune(std::slice::from_ref(img), &defaults);
+    let (f_default, f_tuned) = (node_f1(&defaults, img, truth), node_f1(&tuned, img, truth));
+    (tuned, f_default, f_tuned)
+}
+
 #[test]
 fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
     let Some(dir) = dev_dir() else {
@@ -27,12 +36,7 @@ fn tuned_parameters_are_at_least_as_good_as_the_defaults() {
             .unwrap()
             .into_luma8();
         let truth = Truth::load(&dir.join(format!("{stem}.truth.json"))).unwrap();
-        let defaults = GraphParams::default();
-        let (tuned, _) = honeycombd::tools::tune::tune(std::slice::from_ref(&img), &defaults);
-        let (f_default, f_tuned) = (
-            node_f1(&defaults, &img, &truth),
-            node_f1(&tuned, &img, &truth),
-        );
+        let (tuned, f_default, f_tuned) = tune_and_score(&img, &truth);
         println!("{stem}: node F1 default {f_default:.4}, tuned {f_tuned:.4} ({tuned:?})");
         assert!(
             f_tuned >= f_default - 0.002,
@@ -52,12 +56,7 @@ fn tune_keeps_the_light_table_working_without_a_person() {
     // node F1 0.970 both ways.
     let (img, truth) =
         honeycombd::tools::synth::scene3d::render("3d_table", 11, Some([640, 480])).unwrap();
-    let defaults = GraphParams::default();
-    let (tuned, _) = honeycombd::tools::tune::tune(std::slice::from_ref(&img), &defaults);
-    let (f_default, f_tuned) = (
-        node_f1(&defaults, &img, &truth),
-        node_f1(&tuned, &img, &truth),
-    );
+    let (tuned, f_default, f_tuned) = tune_and_score(&img, &truth);
     println!("3d_table 11: node F1 default {f_default:.4}, tuned {f_tuned:.4} ({tuned:?})");
     assert!(f_tuned >= f_default - 0.002, "{f_tuned} < {f_default}");
     assert!(f_tuned >= 0.95, "tuned F1 {f_tuned}");
