@@ -490,26 +490,44 @@ fn main() {
     let mut settled = (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut published = WireMap::default();
     let mut moves_by_node: HashMap<u32, (u32, honeycombd::map::MapNode)> = HashMap::new();
-    // The same frames through maps with other move tests: versions and change bytes after
-    // frame 100 (0 standard errors: the fixed tolerance alone).
-    let mut by_errors: Vec<(f64, BlockMap, WireMap, usize, usize)> = [0.0, 3.0, 4.0, 5.0]
-        .into_iter()
-        .map(|k| {
-            let config = MapConfig {
+    // The same frames through maps with other move tests, and the defaults: versions and
+    // change bytes before frame 100 (settling) and after it (0 standard errors: the fixed
+    // tolerance alone).
+    let defaults = MapConfig::default();
+    let variants = [
+        ("defaults".to_string(), defaults.clone()),
+        (
+            "move_tolerance_mm 0.01 (the wire's unit)".to_string(),
+            MapConfig {
+                move_tolerance_mm: 0.01,
+                ..defaults.clone()
+            },
+        ),
+    ]
+    .into_iter()
+    .chain([0.0, 3.0, 4.0, 5.0].into_iter().map(|k| {
+        (
+            format!("move_standard_errors {k}"),
+            MapConfig {
                 move_standard_errors: k,
-                ..MapConfig::default()
-            };
-            (k, map_with(&config), WireMap::default(), 0, 0)
-        })
+                ..defaults.clone()
+            },
+        )
+    }));
+    // Label, map, its last wire map, then versions and bytes before and after frame 100.
+    type Variant = (String, BlockMap, WireMap, [usize; 4]);
+    let mut by_config: Vec<Variant> = variants
+        .map(|(label, config)| (label, map_with(&config), WireMap::default(), [0; 4]))
         .collect();
     for i in 0..id_frames {
         let (d, t) = detect(&mut *det, &mut block, &noisy(1000 + i));
-        for (_, other, wire, versions, bytes) in &mut by_errors {
+        for (_, other, wire, counts) in &mut by_config {
             if let Some(update) = other.observe(&d).update {
                 let next = WireMap::from_snapshot(&update.snapshot);
-                if i >= 100 && update.delta.is_some() {
-                    *versions += 1;
-                    *bytes += mapwire::encode_change(&WireChange::between(wire, &next))
+                if update.delta.is_some() {
+                    let late = 2 * usize::from(i >= 100);
+                    counts[late] += 1;
+                    counts[late + 1] += mapwire::encode_change(&WireChange::between(wire, &next))
                         .expect("sorted")
                         .len();
                 }
@@ -571,10 +589,10 @@ fn main() {
         let now = map.snapshot().nodes.iter().find(|m| m.id == n.id);
         println!("    {count} times: {n:?} now {now:?}");
     }
-    for (k, _, _, versions, bytes) in &by_errors {
+    for (label, _, _, [early, early_bytes, late, late_bytes]) in &by_config {
         println!(
-            "  move_standard_errors {k}: {versions} versions, change bodies {bytes} bytes ({:.1} a frame)",
-            *bytes as f64 / id_frames.saturating_sub(100).max(1) as f64
+            "  {label}: frames 0..100 {early} versions, change bodies {early_bytes} bytes; after: {late} versions, {late_bytes} bytes ({:.1} a frame)",
+            *late_bytes as f64 / id_frames.saturating_sub(100).max(1) as f64
         );
     }
 

@@ -56,9 +56,9 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
     };
 
     // A still block under sensor noise: after 30 frames the fused map beats a single frame
-    // against truth (`cargo bench --bench map` measures 0.446 on this block, issue 14's
-    // target is 0.6; what is left is the detector's per-node bias, 0.09 px against a
-    // frame-to-frame scatter of 0.20 px).
+    // against truth (`cargo bench --bench map` measures 0.415 on this block, issue 14's
+    // target is 0.6; what is left is the detector's per-node bias, 0.10 px against a
+    // frame-to-frame scatter of 0.19 px).
     let mut single = eval::ImageScore::default();
     let mut truth = None;
     for i in 0..30 {
@@ -92,7 +92,7 @@ fn a_block_through_noise_a_sweeping_gantry_a_move_and_a_new_block() {
     let (single_rms, fused_rms) = (single.node_rms_px().unwrap(), fused.node_rms_px().unwrap());
     assert!(fused.node_f1().unwrap() > 0.995, "{:?}", fused.metrics());
     assert!(
-        fused_rms < 0.5 * single_rms,
+        fused_rms < 0.45 * single_rms,
         "fused {fused_rms} single {single_rms}"
     );
     let before = map.snapshot().clone();

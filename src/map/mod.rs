@@ -7,7 +7,7 @@
 //! a node or wall added or removed, or a node moved farther from where the last version put
 //! it than its fused position's noise explains. While a node's ring of observations fills,
 //! each view makes its position better and the published node follows it to within
-//! `move_tolerance_mm` (0.01 mm, the wire's unit). Once the ring is full, the last-N mean
+//! `move_tolerance_mm` (0.005 mm, half the wire's unit). Once the ring is full, the last-N mean
 //! only wanders by its standard error: a move goes out only beyond `move_standard_errors` of
 //! them (and the tolerance), so a block lying still goes quiet once the fusion settles. A
 //! block nudged goes out at once: the tracks follow the frames' shift ([`fusion`]).
@@ -128,9 +128,12 @@ impl Default for MapConfig {
         MapConfig {
             observations: 30,
             confirm_frames: 3,
-            // The wire's unit: a coarser tolerance leaves the published nodes where the
-            // first frames put them, up to the tolerance off the fused position.
-            move_tolerance_mm: 0.01,
+            // Half the wire's unit (0.01 mm), the rounding the wire applies anyway. The
+            // fused position of a still node creeps by less than the tolerance from frame to
+            // frame, so the published node stays where it last crossed it: at the full unit
+            // that left the published map of a clean block 0.056 px off its truth against
+            // 0.048 at half of it (benches/map.rs, docs/results.md "Block map").
+            move_tolerance_mm: 0.005,
             move_standard_errors: 6.0,
             remove_frames: 60,
             new_map_distance_mm: 1.0,
