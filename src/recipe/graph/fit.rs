@@ -40,6 +40,9 @@ pub struct WallLine {
     /// top edge is against the foil (with a wide blur, also the foil's own tail); see
     /// [`band_ratio`].
     pub band_ratio: f32,
+    /// The wall was fitted on the shoulders of its shadow's fall ([`shadow_shoulder`]): its
+    /// line is the top edge already, and no band correction moves it.
+    pub shadow_step: bool,
 }
 
 impl WallLine {
@@ -70,6 +73,9 @@ pub struct FitParams {
     /// Widest dip, in samples (pixels), between two runs of a profile that still belong to
     /// one wall: the glue seam between the two foils of a double wall.
     pub max_seam: usize,
+    /// The unit direction in which the walls' shadows fall on a lit face sheet, when the
+    /// frame shows them ([`super::ridge::shadow_direction`]).
+    pub shadow: Option<[f32; 2]>,
 }
 
 /// Reusable buffers of [`fit_walls`].
@@ -220,8 +226,16 @@ const PROFILE_STRIDE: f32 = 2.0;
 /// large cells get a longer stride).
 const MAX_PROFILES: usize = 16;
 
+/// Shoulder points farther than this from the first line through them are left out of the
+/// wall's line, pixels: near a junction a profile across the wall also crosses the fall of
+/// the wall that meets it there, which may be the steeper.
+const SHADOW_OUTLIER_PX: f32 = 0.75;
+
 /// Fits every wall of `topo` on the ridge of `gray` (`bright`: walls brighter than their
-/// surroundings). `lines` gets one entry per wall.
+/// surroundings). `lines` gets one entry per wall. When the frame shows the walls' shadows
+/// falling along `p.shadow` on a lit sheet (bright walls only, see
+/// [`super::ridge::shadow_direction`]), the walls that cast one across them are fitted on
+/// the bright shoulder of the fall into it ([`shadow_shoulder`]) instead.
 ///
 /// One pass: profiles are taken across the skeleton's line, and a profile a little oblique
 /// to the ridge still crosses it at the ridge's centre, so refitting on the refined line
@@ -276,6 +290,19 @@ pub fn fit_walls(
             let len = (dx * dx + dy * dy).sqrt().max(1e-6);
             (0.5 * (a.x + b.x), 0.5 * (a.y + b.y), dx / len, dy / len)
         });
+        // +1 when the wall's shadow lies along the normal, -1 against it, 0 when the wall
+        // casts none across itself (or the frame shows no shadows).
+        let shadow_side = match p.shadow {
+            Some([sx, sy]) if bright => {
+                let cos = -uy * sx + ux * sy;
+                if cos.abs() >= super::ridge::SHADOW_STEP_COS {
+                    cos.signum()
+                } else {
+                    0.0
+                }
+            }
+            _ => 0.0,
+        };
         let ta = (a.x - cx) * ux + (a.y - cy) * uy;
         let tb = (b.x - cx) * ux + (b.y - cy) * uy;
         let (t0, t1) = (ta.min(tb), ta.max(tb));
@@ -330,6 +357,22 @@ pub fn fit_walls(
                     *v = 255.0 - *v;
                 }
             }
+            if shadow_side != 0.0 {
+                if shadow_side < 0.0 {
+                    profile.reverse();
+                }
+                if let Some((at, height)) = shadow_shoulder(profile, p.min_contrast) {
+                    let at = if shadow_side < 0.0 {
+                        (profile.len() - 1) as f32 - at
+                    } else {
+                        at
+                    };
+                    let off = at + k0 as f32 - reach;
+                    scratch.push([px + off * nx, py + off * ny, height]);
+                    contrast_sum += height;
+                }
+                continue;
+            }
             if let Some(r) = ridge_run(profile, p.min_contrast, p.max_seam) {
                 let off = r.centre + k0 as f32 - reach;
                 scratch.push([px + off * nx, py + off * ny, r.height]);
@@ -368,7 +411,21 @@ pub fn fit_walls(
             edge_line: None,
             edge_depth: 0.0,
             band_ratio: 0.0,
+            shadow_step: false,
         };
+        if shadow_side != 0.0 && scratch.len() >= 4 {
+            if let Some((x, y, dx, dy)) = fit_line(scratch) {
+                let near = |q: &[f32; 3]| ((q[0] - x) * -dy + (q[1] - y) * dx).abs();
+                if scratch
+                    .iter()
+                    .filter(|q| near(q) <= SHADOW_OUTLIER_PX)
+                    .count()
+                    >= 3
+                {
+                    scratch.retain(|q| near(q) <= SHADOW_OUTLIER_PX);
+                }
+            }
+        }
         if scratch.len() >= 2 {
             if let Some((x, y, dx, dy)) = fit_line(scratch) {
                 // Keep the direction of travel from a to b.
@@ -409,6 +466,7 @@ pub fn fit_walls(
                     } else {
                         0.0
                     },
+                    shadow_step: shadow_side != 0.0,
                 };
                 if edge_points.len() >= 3 {
                     if let Some((x, y, dx, dy)) = fit_line(edge_points) {
@@ -420,6 +478,80 @@ pub fn fit_walls(
         }
         lines.push(result);
     }
+}
+
+/// Where the bright shoulder of the steepest fall of `profile` lies (the profile oriented so
+/// that the shadow lies toward higher indices), in samples from its start, with the fall's
+/// height: the sample, within a pixel or two of the fall's start, where the profile bends
+/// down most sharply (its most negative second difference, refined by a parabola). `None`
+/// when no fall over two samples reaches `min_contrast`, or nothing bends there.
+///
+/// A wall whose shadow falls on a lit face sheet shows as that fall, and its top edge lies
+/// where the lit level turns into the fall, not at its middle: the blurred step's upper part
+/// is the top edge itself, its lower part the wall's shadowed face and the shadow. The bend
+/// is that turn whatever the blur and the levels (a blurred step bends one blur width
+/// before its middle). On calibration scenes 4 and 6 (profiles across the truth walls'
+/// middles, blur σ 0.74 px) it lies a median 0.09 and 0.15 px before the top edge (median
+/// absolute deviation 0.12 px); the crossing of 90 % of the fall lies 0.22 and 0.08 px
+/// beyond it (0.11 and 0.20 px), the half-height crossing 1.25 and 1.00 px.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::shadow_shoulder;
+/// // The lit sheet (150) with the top edge a little brighter, falling to a shadow (90).
+/// let p = [150.0, 150.0, 156.0, 150.0, 110.0, 92.0, 90.0, 90.0];
+/// let (at, height) = shadow_shoulder(&p, 12.0).unwrap();
+/// assert_eq!(height, 66.0);
+/// // The sharpest bend is at sample 3 (-34), pulled toward sample 2 (-12) more than 4 (+22).
+/// assert!((at - 2.782).abs() < 0.01, "{at}");
+/// // The shadow's soft far edge rises along the profile: no fall, no shoulder.
+/// assert!(shadow_shoulder(&[90.0, 90.0, 105.0, 120.0, 135.0, 150.0, 150.0], 12.0).is_none());
+/// ```
+pub fn shadow_shoulder(profile: &[f32], min_contrast: f32) -> Option<(f32, f32)> {
+    let n = profile.len();
+    if n < 5 {
+        return None;
+    }
+    let (mut fall_at, mut fall) = (0usize, f32::MIN);
+    for k in 0..n - 2 {
+        let f = profile[k] - profile[k + 2];
+        if f > fall {
+            fall = f;
+            fall_at = k;
+        }
+    }
+    if fall < min_contrast {
+        return None;
+    }
+    let low = profile[fall_at + 1..(fall_at + 5).min(n)]
+        .iter()
+        .copied()
+        .fold(f32::INFINITY, f32::min);
+    let first = fall_at.saturating_sub(2);
+    let high = profile[first..=fall_at + 1]
+        .iter()
+        .copied()
+        .fold(f32::MIN, f32::max);
+    if high - low < min_contrast {
+        return None;
+    }
+    let bend = |i: usize| profile[i - 1] - 2.0 * profile[i] + profile[i + 1];
+    let (lo, hi) = (fall_at.max(2) - 1, (fall_at + 2).min(n - 2));
+    let i = (lo..=hi).fold(lo, |best, i| if bend(i) < bend(best) { i } else { best });
+    if bend(i) >= 0.0 {
+        return None;
+    }
+    let refine = if i >= 2 && i + 2 < n {
+        let (a, b, c) = (bend(i - 1), bend(i), bend(i + 1));
+        let curvature = a - 2.0 * b + c;
+        if curvature > 0.0 {
+            (0.5 * (a - c) / curvature).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
+    Some((i as f32 + refine, high - low))
 }
 
 /// Sub-pixel centre of the ridge in a profile sampled once per pixel, as a position in
@@ -1042,7 +1174,11 @@ pub fn correct_band_pull(
     if total <= 0.0 || explained < 0.7 * total || band_at_corner < intercept.max(3.0) {
         return 0.0;
     }
-    for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
+    for (l, _) in lines
+        .iter_mut()
+        .zip(keep)
+        .filter(|(l, k)| **k && !l.shadow_step)
+    {
         let g = l.offset_from(centre);
         let shift = l.mid_offset + 0.5 * slope * g.abs() * g.signum();
         l.move_along_normal(shift);
@@ -1136,7 +1272,11 @@ pub fn correct_face_pull(
         }
     };
     let mut largest = 0f32;
-    for (l, _) in lines.iter_mut().zip(keep).filter(|(_, k)| **k) {
+    for (l, _) in lines
+        .iter_mut()
+        .zip(keep)
+        .filter(|(l, k)| **k && !l.shadow_step)
+    {
         let g = l.offset_from(centre);
         let shift = pull(g.abs());
         largest = largest.max(shift);

@@ -149,6 +149,9 @@ pub struct GraphDetector {
     sides: Vec<f32>,
     /// The frame's walls are faint dark foils (the light-table path runs).
     faint: bool,
+    /// Where the walls' shadows fall on a lit face sheet, when the frame shows them
+    /// ([`ridge::shadow_direction`]; bright walls only).
+    shadow: Option<[f32; 2]>,
     positions: Vec<[f64; 2]>,
     degree: Vec<u32>,
     ids: Vec<u32>,
@@ -176,6 +179,7 @@ impl GraphDetector {
             fit_scratch: fit::FitScratch::default(),
             sides: Vec::new(),
             faint: false,
+            shadow: None,
             positions: Vec::new(),
             degree: Vec::new(),
             ids: Vec::new(),
@@ -339,6 +343,15 @@ impl GraphDetector {
         let bright = ridge::walls_are_bright(&self.smoothed, w, h, vote, &mut self.vote_rows);
         ridge::ridge_response(&self.smoothed, w, h, d, bright, &mut self.response);
         border::ridge_response_band(&self.smoothed, w, h, d, bright, &mut self.response);
+        // Walls whose shadows fall on a lit face sheet show only the fall into the shadow.
+        self.shadow = if bright {
+            ridge::shadow_direction(&self.smoothed, w, h)
+        } else {
+            None
+        };
+        if let Some(shadow) = self.shadow {
+            ridge::add_shadow_steps(&self.smoothed, w, h, d, shadow, &mut self.response);
+        }
         // Faint dark walls (foils on a light table, whose Otsu split of the ridge response
         // lies far below that of drawn or thick walls) get the top edges of their bands too.
         self.faint = !bright && ridge::otsu_nonzero(&self.response) < FAINT_WALLS;
@@ -419,6 +432,7 @@ impl GraphDetector {
             // A seam is narrower than a foil; where cells are large enough to resolve it,
             // it scales with the walls.
             max_seam: ((0.8 * thickness) as usize).max(2),
+            shadow: self.shadow,
         };
         fit::fit_walls(
             gray,

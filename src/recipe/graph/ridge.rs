@@ -232,6 +232,185 @@ fn first_false(lo: usize, hi: usize, holds: impl Fn(usize) -> bool) -> usize {
     lo
 }
 
+/// Share of the sampled neighbour pairs whose differences form the tails that
+/// [`shadow_direction`] compares: the sharpest steps of the frame, a few pixels per wall.
+const STEP_TAIL: f64 = 0.005;
+
+/// Length of [`shadow_direction`]'s vector (the log ratios of sharp falls to sharp rises)
+/// from which the frame shows the shadows of a key light on a lit face sheet: calibration
+/// scenes 4 and 6 give 0.62-0.69; the dev set, the presets at seed 500 and `3d_above` seeds
+/// 11-50 at most 0.19 (their ridges fall as sharply as they rise); a camera tilted 10° over
+/// a block lit from above, whose bands of inner face all lie on one side, up to 0.46
+/// (`3d_tilt` even seeds 12-50 and 100, 102).
+pub const MIN_SHADOW_ASYMMETRY: f32 = 0.55;
+
+/// Shadows fall on a lit face sheet only where the sheet fills the cells: the frame's median
+/// grey is then at least this share of its 99th percentile (scenes 4 and 6: 0.68 and 0.73).
+/// Where the cells show the table or lie in their own shadow it is lower (0.19-0.54 on the
+/// dev set, the presets at seed 500 and `3d_above` seeds 11-50; 0.51 on scene 11 and under
+/// 0.46 on scene 23, a tilted camera over narrow deep cells whose bands give an asymmetry of
+/// 0.59).
+pub const MIN_LIT_SHEET: f32 = 0.6;
+
+/// The unit direction in which the walls' shadows fall, when the frame shows them as sharp
+/// steps: `None` on a frame whose sharp steps fall as often as they rise.
+///
+/// A key light over a face sheet bonded under the cells throws each wall's shadow onto the
+/// lit sheet on the side away from the light: across the wall the frame falls from the lit
+/// sheet to the shadow within the blur, and rises again at the shadow's far edge, a
+/// penumbra that widens with the distance from the wall. Along the shadows' direction the
+/// sharpest one-pixel falls are therefore stronger than the sharpest rises, and across them
+/// the two are alike; a ridge (a wall's top edge) falls and rises alike. For each of the
+/// four directions (horizontal, vertical, both diagonals) the log of the ratio of the two
+/// tails of the neighbour differences weighs that direction's unit vector; the sum points
+/// where the shadows fall. Only a frame whose median grey is near its bright level (the lit
+/// sheet fills the cells, [`MIN_LIT_SHEET`]) is asked: a camera tilted over a block with
+/// dark cells shows asymmetric steps too, the bottom edges of bands that all lie on one
+/// side. Sampled on every fourth row of `src` (the smoothed frame).
+///
+/// ```
+/// use honeycombd::recipe::graph::ridge::shadow_direction;
+/// // Walls every 12 px; right of each a shadow (90) from a sharp fall that ends 6 px on
+/// // in a soft rise back to the lit sheet (160).
+/// let row: Vec<u8> = (0..48)
+///     .map(|x| match x % 12 {
+///         0 => 170,
+///         1..=5 => 90,
+///         6 => 110,
+///         7 => 125,
+///         8 => 140,
+///         _ => 160,
+///     })
+///     .collect();
+/// let img: Vec<u8> = (0..16).flat_map(|_| row.iter().copied()).collect();
+/// let [sx, sy] = shadow_direction(&img, 48, 16).unwrap();
+/// assert!(sx > 0.9 && sy.abs() < 0.3, "{sx} {sy}");
+/// // The same walls without shadows: bright lines on the sheet.
+/// let ridges: Vec<u8> = (0..16 * 48).map(|i| if i % 12 == 0 { 170 } else { 160 }).collect();
+/// assert_eq!(shadow_direction(&ridges, 48, 16), None);
+/// ```
+pub fn shadow_direction(src: &[u8], width: usize, height: usize) -> Option<[f32; 2]> {
+    if width < 3 || height < 3 {
+        return None;
+    }
+    let mut levels = [0u32; 256];
+    for y in (1..height - 1).step_by(4) {
+        for &v in &src[y * width..(y + 1) * width] {
+            levels[v as usize] += 1;
+        }
+    }
+    let total: u32 = levels.iter().sum();
+    let level_at = |share: f64| {
+        let want = (share * total as f64).ceil() as u32;
+        let mut seen = 0u32;
+        levels
+            .iter()
+            .position(|&c| {
+                seen += c;
+                seen >= want
+            })
+            .unwrap_or(255) as f32
+    };
+    if level_at(0.5) < MIN_LIT_SHEET * level_at(0.99) {
+        return None;
+    }
+    let mut sum = [0f64; 2];
+    for (dx, dy) in [(1isize, 0isize), (0, 1), (1, 1), (1, -1)] {
+        let (mut falls, mut rises) = ([0u32; 256], [0u32; 256]);
+        let offset = dy * width as isize + dx;
+        for y in (1..height - 1).step_by(4) {
+            let row = y * width;
+            for x in 1..width - 1 {
+                let c = src[row + x];
+                let next = src[((row + x) as isize + offset) as usize];
+                falls[c.saturating_sub(next) as usize] += 1;
+                rises[next.saturating_sub(c) as usize] += 1;
+            }
+        }
+        let (fall, rise) = (tail_mean(&falls, STEP_TAIL), tail_mean(&rises, STEP_TAIL));
+        if fall <= 0.0 || rise <= 0.0 {
+            continue;
+        }
+        let weight = (fall / rise).ln() / ((dx * dx + dy * dy) as f64).sqrt();
+        sum[0] += weight * dx as f64;
+        sum[1] += weight * dy as f64;
+    }
+    let length = sum[0].hypot(sum[1]) as f32;
+    (length >= MIN_SHADOW_ASYMMETRY).then(|| {
+        [
+            (sum[0] / length as f64) as f32,
+            (sum[1] / length as f64) as f32,
+        ]
+    })
+}
+
+/// Directions within this angle's cosine of the shadows' get the shadow step (the nearest of
+/// the four and its two neighbours; the one across the shadows sees no step).
+pub const SHADOW_STEP_COS: f32 = 0.38;
+
+/// Adds the shadow step to the bright ridge response `out` (the larger of the two is kept):
+/// for each pixel, the largest over the directions `u` near `shadow` (the unit direction in
+/// which the walls' shadows fall, see [`shadow_direction`]) of
+/// `min(v(p) - v(p + 2u), v(p) - v(p + d·u))`, clamped at zero.
+///
+/// A wall whose shadow falls on a lit face sheet shows no ridge, only the fall from the lit
+/// sheet on its side toward the light to its shadow: the one-sided test finds that fall on
+/// its bright side, within two pixels (so a soft fall is no wall), and only where the
+/// frame stays dark `d` on (so a lit strip is no shadow). The shadow's far edge rises along
+/// `u` and gives nothing. Pixels closer than `d` to the border are left as they are.
+///
+/// ```
+/// use honeycombd::recipe::graph::ridge::add_shadow_steps;
+/// // The lit sheet (160) falls to a shadow (90) right of column 2; the test reaches 2 px.
+/// let img = image::GrayImage::from_fn(8, 5, |x, _| image::Luma([if x <= 2 { 160 } else { 90 }]));
+/// let mut out = vec![0u8; 40];
+/// add_shadow_steps(img.as_raw(), 8, 5, 2, [1.0, 0.0], &mut out);
+/// assert_eq!(&out[16..24], &[0, 0, 70, 0, 0, 0, 0, 0]);
+/// // Lit toward the other side, the same fall is a shadow's far edge: no step.
+/// let mut out = vec![0u8; 40];
+/// add_shadow_steps(img.as_raw(), 8, 5, 2, [-1.0, 0.0], &mut out);
+/// assert!(out.iter().all(|&v| v == 0));
+/// ```
+pub fn add_shadow_steps(
+    src: &[u8],
+    width: usize,
+    height: usize,
+    d: usize,
+    shadow: [f32; 2],
+    out: &mut [u8],
+) {
+    let d = d.max(2);
+    if width <= 2 * d || height <= 2 * d {
+        return;
+    }
+    let diagonal = std::f32::consts::FRAC_1_SQRT_2;
+    for (dx, dy, norm) in [
+        (1isize, 0isize, 1.0),
+        (0, 1, 1.0),
+        (1, 1, diagonal),
+        (1, -1, diagonal),
+    ] {
+        let cos = (dx as f32 * shadow[0] + dy as f32 * shadow[1]) * norm;
+        if cos.abs() < SHADOW_STEP_COS {
+            continue;
+        }
+        let sign = if cos > 0.0 { 1 } else { -1 };
+        let step = sign * (dy * width as isize + dx);
+        let (near, far) = (2 * step, d as isize * step);
+        let len = width - 2 * d;
+        for y in d..height - d {
+            let start = y * width + d;
+            let centres = &src[start..start + len];
+            let near_row = &src[(start as isize + near) as usize..][..len];
+            let far_row = &src[(start as isize + far) as usize..][..len];
+            let dst = &mut out[start..start + len];
+            for (((o, &c), &a), &b) in dst.iter_mut().zip(centres).zip(near_row).zip(far_row) {
+                *o = (*o).max(c.saturating_sub(a).min(c.saturating_sub(b)));
+            }
+        }
+    }
+}
+
 /// Distance at which the polarity is voted (at most the ridge distance): the reach of a top
 /// edge, a foil of 0.4-3 px under the optics' blur. A band wider than twice the distance gives
 /// no ridge response, so shadows of the walls on a face sheet lit from above (dark bands of
