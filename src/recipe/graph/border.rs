@@ -31,10 +31,14 @@ pub fn ridge_response_band(
     out: &mut [u8],
 ) {
     let (w, h, di) = (width as isize, height as isize, d as isize);
-    let inside = |x: isize, y: isize| x >= 0 && y >= 0 && x < w && y < h;
-    let at = |x: isize, y: isize| src[(y * w + x) as usize] as i16;
+    let near_d = 2.min(di);
+    // Which sides of each direction are seen follows from four tests per pixel, and `fall`
+    // of a dark wall is that of a bright one negated: the per-direction work is then index
+    // arithmetic alone.
+    let sign: i16 = if bright { 1 } else { -1 };
     for y in 0..h {
         let in_band_row = y < di || y >= h - di;
+        let (up, down) = (y >= di, y + di < h);
         let mut x = 0;
         while x < w {
             if !in_band_row && x == di {
@@ -42,36 +46,33 @@ pub fn ridge_response_band(
                 x = (w - di).max(di);
                 continue;
             }
-            let c = at(x, y);
+            let (left, right) = (x >= di, x + di < w);
+            let here = y * w + x;
+            let c = src[here as usize] as i16;
+            let fall = |offset: isize| sign * (c - src[(here + offset) as usize] as i16);
             let mut best = 0i16;
-            for (dx, dy) in [(1, 0), (0, 1), (1, 1), (1, -1)] {
+            // Each direction as (step to its side b, side a seen, side b seen); side a lies
+            // at the negated step.
+            let directions = [
+                (1, left, right),
+                (w, up, down),
+                (w + 1, left && up, right && down),
+                (1 - w, left && down, right && up),
+            ];
+            for (step, seen_a, seen_b) in directions {
                 // A side that falls outside the image is not seen: the test takes the other
                 // side alone. Clamped onto the last pixel instead, it would land on a wall
                 // that runs along the border within `d` of it, and such a wall (the two
                 // walls of a junction just inside the border) never responded. Alone, the
                 // side seen must fall by a quarter of that within two pixels: a ridge does,
                 // a bright region reaching the border (the table beside a block) does not.
-                let fall = |sx: isize, sy: isize| {
-                    let v = at(sx, sy);
-                    if bright {
-                        c - v
-                    } else {
-                        v - c
-                    }
-                };
-                let (a, b) = ((-dx, -dy), (dx, dy));
-                let r = match (
-                    inside(x + a.0 * di, y + a.1 * di),
-                    inside(x + b.0 * di, y + b.1 * di),
-                ) {
-                    (true, true) => {
-                        fall(x + a.0 * di, y + a.1 * di).min(fall(x + b.0 * di, y + b.1 * di))
-                    }
+                let r = match (seen_a, seen_b) {
+                    (true, true) => fall(-step * di).min(fall(step * di)),
                     (false, false) => continue,
                     (seen_a, _) => {
-                        let (sx, sy) = if seen_a { a } else { b };
-                        let far = fall(x + sx * di, y + sy * di);
-                        let near = fall(x + sx * 2.min(di), y + sy * 2.min(di));
+                        let toward = if seen_a { -step } else { step };
+                        let far = fall(toward * di);
+                        let near = fall(toward * near_d);
                         if 4 * near >= far {
                             far
                         } else {
@@ -81,7 +82,7 @@ pub fn ridge_response_band(
                 };
                 best = best.max(r);
             }
-            out[(y * w + x) as usize] = best.max(0) as u8;
+            out[here as usize] = best.max(0) as u8;
             x += 1;
         }
     }
