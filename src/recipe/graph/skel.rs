@@ -201,6 +201,27 @@ const fn pattern_table() -> [u8; 512] {
     table
 }
 
+/// The order in which a chain's trace looks at the neighbours of [`neighbour_offsets`]:
+/// the 4-neighbours N, E, S, W first, then the diagonals.
+const TRACE_ORDER: [usize; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
+
+/// A [`pattern`] with its bits reordered: bit j is neighbour `TRACE_ORDER[j]`.
+static TRACE_ORDERED: [u8; 256] = trace_ordered_table();
+
+const fn trace_ordered_table() -> [u8; 256] {
+    let mut table = [0u8; 256];
+    let mut around = 0;
+    while around < 256 {
+        let mut j = 0;
+        while j < 8 {
+            table[around] |= (((around >> TRACE_ORDER[j]) & 1) as u8) << j;
+            j += 1;
+        }
+        around += 1;
+    }
+    table
+}
+
 /// Of the pixels in `word` (word `i` of a packed row between the rows `above` and `below`),
 /// those with exactly two 8-neighbours: the inside of a chain, which the junction search skips.
 #[inline]
@@ -425,12 +446,12 @@ impl Topology {
             let steps = self.chain.len() - start;
             let mut next = NONE as usize;
             let mut reached = NONE;
-            let around = pattern(words, offs, cur);
-            // 4-neighbours first so a diagonal shortcut never skips a chain pixel.
-            for &k in &[0usize, 2, 4, 6, 1, 3, 5, 7] {
-                if (around >> k) & 1 == 0 {
-                    continue;
-                }
+            // 4-neighbours first so a diagonal shortcut never skips a chain pixel; only the
+            // set neighbours (two, inside a chain) are visited.
+            let mut around = TRACE_ORDERED[pattern(words, offs, cur) as usize];
+            while around != 0 {
+                let k = TRACE_ORDER[around.trailing_zeros() as usize];
+                around &= around - 1;
                 let r = (cur as isize + offs[k]) as usize;
                 if r == prev {
                     continue;
@@ -1153,6 +1174,23 @@ mod tests {
         let long = walls(&built(&["#############........#############"]));
         assert_eq!(long.len(), 2, "{long:?}");
         assert!(long.iter().flatten().all(|p| p.2 == 1), "{long:?}");
+    }
+
+    #[test]
+    fn trace_ordered_patterns_list_the_set_neighbours_in_trace_order() {
+        for around in 0..256usize {
+            let mut listed = Vec::new();
+            let mut bits = TRACE_ORDERED[around];
+            while bits != 0 {
+                listed.push(TRACE_ORDER[bits.trailing_zeros() as usize]);
+                bits &= bits - 1;
+            }
+            let want: Vec<usize> = [0, 2, 4, 6, 1, 3, 5, 7]
+                .into_iter()
+                .filter(|&k| (around >> k) & 1 == 1)
+                .collect();
+            assert_eq!(listed, want, "pattern {around:08b}");
+        }
     }
 
     #[test]

@@ -41,7 +41,7 @@ struct Run {
     x1: u32,
 }
 
-/// Area, bounding box and frame contact of a component, gathered at its root run.
+/// Area and bounding box of a component, gathered at its root run.
 #[derive(Debug, Clone, Copy)]
 struct Extent {
     area: u32,
@@ -49,7 +49,6 @@ struct Extent {
     x1: u32,
     y0: u32,
     y1: u32,
-    touches_frame: bool,
     /// Decided by [`flip_components`] once the extent is complete.
     flip: bool,
 }
@@ -127,7 +126,7 @@ impl Components {
     /// Labels the 4-connected components of pixels equal to `value` and gathers their extents
     /// at the root runs.
     fn label(&mut self, img: &BitImage, value: bool) {
-        let (w, h) = img.dimensions();
+        let h = img.height();
         self.collect_runs(img, value);
         let n = self.runs.len();
         self.parent.clear();
@@ -157,22 +156,22 @@ impl Components {
                 x1: 0,
                 y0: u32::MAX,
                 y1: 0,
-                touches_frame: false,
                 flip: false,
             },
         );
-        for k in 0..n as u32 {
-            let r = self.runs[k as usize];
-            let root = self.find(k);
+        for k in 0..n {
+            let r = self.runs[k];
+            // A run's parent never comes after it, and every earlier run already points
+            // straight at its root: the parent's parent is the root.
+            let root = self.parent[self.parent[k] as usize];
             // Every run now points straight at its root, for the flipping pass.
-            self.parent[k as usize] = root;
+            self.parent[k] = root;
             let e = &mut self.extent[root as usize];
             e.area += r.x1 - r.x0;
             e.x0 = e.x0.min(r.x0);
             e.x1 = e.x1.max(r.x1);
             e.y0 = e.y0.min(r.y);
             e.y1 = e.y1.max(r.y + 1);
-            e.touches_frame |= r.x0 == 0 || r.x1 == w || r.y == 0 || r.y + 1 == h;
         }
     }
 }
@@ -216,6 +215,7 @@ pub fn flip_components(
     max_mean_width: f32,
     scratch: &mut Components,
 ) {
+    let (w, h) = img.dimensions();
     scratch.label(img, value);
     // Decide once per component, at its root run (roots come before their other runs).
     for k in 0..scratch.runs.len() {
@@ -224,7 +224,9 @@ pub fn flip_components(
             let e = &mut scratch.extent[k];
             let diagonal = (((e.x1 - e.x0) as f32).powi(2) + ((e.y1 - e.y0) as f32).powi(2)).sqrt();
             let small = (e.area as usize) < min_area || e.area as f32 <= max_mean_width * diagonal;
-            e.flip = small && !e.touches_frame;
+            // A component touches the frame where its bounding box does.
+            let touches_frame = e.x0 == 0 || e.x1 == w || e.y0 == 0 || e.y1 == h;
+            e.flip = small && !touches_frame;
         }
         if scratch.extent[root].flip {
             let r = scratch.runs[k];
