@@ -7,6 +7,17 @@
 
 use crate::recipe::vision::binary::BitImage;
 
+/// Makes `buf` `len` long for a caller that writes every element: a buffer that must grow
+/// is allocated anew, zeroed by the allocator (fresh pages cost no pass), and a reused one is
+/// not cleared first.
+fn resize_for_overwrite(buf: &mut Vec<u8>, len: usize) {
+    if buf.capacity() < len {
+        *buf = vec![0; len];
+    } else {
+        buf.resize(len, 0);
+    }
+}
+
 /// Smooths `src` into `out` with a separable [1 2 1]/4 kernel (edges replicated), so the ridge
 /// test and the polarity vote are not driven by single noisy pixels or JPEG blocks. `tmp`
 /// holds one row of vertical sums.
@@ -20,8 +31,8 @@ use crate::recipe::vision::binary::BitImage;
 /// assert_eq!(out, vec![10, 20, 10, 20, 40, 20, 10, 20, 10]);
 /// ```
 pub fn smooth(src: &[u8], width: usize, height: usize, tmp: &mut Vec<u16>, out: &mut Vec<u8>) {
-    out.clear();
-    out.resize(width * height, 0);
+    // Every pixel is written below.
+    resize_for_overwrite(out, width * height);
     if width == 0 || height == 0 {
         return;
     }
@@ -116,10 +127,17 @@ pub fn ridge_response(
     bright: bool,
     out: &mut Vec<u8>,
 ) {
-    out.clear();
-    out.resize(width * height, 0);
+    resize_for_overwrite(out, width * height);
     if width <= 2 * d || height <= 2 * d {
+        out.fill(0);
         return;
+    }
+    // Only the band closer than `d` to the border is cleared: `ridge_row` writes the rest.
+    out[..d * width].fill(0);
+    out[(height - d) * width..].fill(0);
+    for y in d..height - d {
+        out[y * width..y * width + d].fill(0);
+        out[(y + 1) * width - d..(y + 1) * width].fill(0);
     }
     for y in d..height - d {
         ridge_row(src, width, y, d, bright, &mut out[y * width + d..]);
