@@ -42,7 +42,7 @@ struct Run {
 }
 
 /// Area and bounding box of a component, gathered at its root run.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Extent {
     area: u32,
     x0: u32,
@@ -66,25 +66,6 @@ pub struct Components {
 impl Components {
     pub fn new() -> Components {
         Components::default()
-    }
-
-    fn find(&mut self, mut i: u32) -> u32 {
-        while self.parent[i as usize] != i {
-            let p = self.parent[self.parent[i as usize] as usize];
-            self.parent[i as usize] = p;
-            i = p;
-        }
-        i
-    }
-
-    fn union(&mut self, a: u32, b: u32) {
-        let (ra, rb) = (self.find(a), self.find(b));
-        // The lower index becomes the root, so roots are the component's first run.
-        if ra < rb {
-            self.parent[rb as usize] = ra;
-        } else if rb < ra {
-            self.parent[ra as usize] = rb;
-        }
     }
 
     /// Collects the runs of pixels equal to `value`, row by row.
@@ -126,19 +107,22 @@ impl Components {
     /// Labels the 4-connected components of pixels equal to `value` and gathers their extents
     /// at the root runs.
     fn label(&mut self, img: &BitImage, value: bool) {
-        let h = img.height();
+        let h = img.height() as usize;
         self.collect_runs(img, value);
-        let n = self.runs.len();
-        self.parent.clear();
-        self.parent.extend(0..n as u32);
+        let (runs, parent) = (&self.runs[..], &mut self.parent);
+        let n = runs.len();
+        parent.clear();
+        parent.extend(0..n as u32);
         // Runs of consecutive rows that share a column are 4-connected.
-        for y in 1..h as usize {
-            let (mut i, i_end) = (self.row_start[y - 1], self.row_start[y]);
-            let (mut j, j_end) = (self.row_start[y], self.row_start[y + 1]);
-            while i < i_end && j < j_end {
-                let (a, b) = (self.runs[i as usize], self.runs[j as usize]);
+        for y in 1..h {
+            let (above_start, start) = (self.row_start[y - 1] as usize, self.row_start[y] as usize);
+            let above = &runs[above_start..start];
+            let row = &runs[start..self.row_start[y + 1] as usize];
+            let (mut i, mut j) = (0, 0);
+            while i < above.len() && j < row.len() {
+                let (a, b) = (above[i], row[j]);
                 if a.x0 < b.x1 && b.x0 < a.x1 {
-                    self.union(i, j);
+                    union(parent, (above_start + i) as u32, (start + j) as u32);
                 }
                 if a.x1 <= b.x1 {
                     i += 1;
@@ -147,32 +131,55 @@ impl Components {
                 }
             }
         }
-        self.extent.clear();
-        self.extent.resize(
-            n,
-            Extent {
-                area: 0,
-                x0: u32::MAX,
-                x1: 0,
-                y0: u32::MAX,
-                y1: 0,
-                flip: false,
-            },
-        );
-        for k in 0..n {
-            let r = self.runs[k];
+        // Roots are their component's first run, so each extent starts at its root and is
+        // complete once the last run is passed; the other entries are never read.
+        self.extent.resize(n, Extent::default());
+        let (parent, extent) = (&mut parent[..n], &mut self.extent[..n]);
+        for (k, r) in runs.iter().enumerate() {
             // A run's parent never comes after it, and every earlier run already points
-            // straight at its root: the parent's parent is the root.
-            let root = self.parent[self.parent[k] as usize];
-            // Every run now points straight at its root, for the flipping pass.
-            self.parent[k] = root;
-            let e = &mut self.extent[root as usize];
-            e.area += r.x1 - r.x0;
-            e.x0 = e.x0.min(r.x0);
-            e.x1 = e.x1.max(r.x1);
-            e.y0 = e.y0.min(r.y);
-            e.y1 = e.y1.max(r.y + 1);
+            // straight at its root: the parent's parent is the root. Every run then points
+            // straight at its root, for the flipping pass.
+            let root = parent[parent[k] as usize];
+            parent[k] = root;
+            if root as usize == k {
+                extent[k] = Extent {
+                    area: r.x1 - r.x0,
+                    x0: r.x0,
+                    x1: r.x1,
+                    y0: r.y,
+                    y1: r.y + 1,
+                    flip: false,
+                };
+            } else {
+                // Runs come row by row, so the root's row is the component's first.
+                let e = &mut extent[root as usize];
+                e.area += r.x1 - r.x0;
+                e.x0 = e.x0.min(r.x0);
+                e.x1 = e.x1.max(r.x1);
+                e.y1 = r.y + 1;
+            }
         }
+    }
+}
+
+/// The root of run `i`, halving the path on the way.
+fn find(parent: &mut [u32], mut i: u32) -> u32 {
+    while parent[i as usize] != i {
+        let p = parent[parent[i as usize] as usize];
+        parent[i as usize] = p;
+        i = p;
+    }
+    i
+}
+
+/// Joins the components of runs `a` and `b`.
+fn union(parent: &mut [u32], a: u32, b: u32) {
+    let (ra, rb) = (find(parent, a), find(parent, b));
+    // The lower index becomes the root, so roots are the component's first run.
+    if ra < rb {
+        parent[rb as usize] = ra;
+    } else if rb < ra {
+        parent[ra as usize] = rb;
     }
 }
 
@@ -218,18 +225,23 @@ pub fn flip_components(
     let (w, h) = img.dimensions();
     scratch.label(img, value);
     // Decide once per component, at its root run (roots come before their other runs).
-    for k in 0..scratch.runs.len() {
-        let root = scratch.parent[k] as usize;
+    let Components {
+        runs,
+        parent,
+        extent,
+        ..
+    } = scratch;
+    for (k, (r, &root)) in runs.iter().zip(parent.iter()).enumerate() {
+        let root = root as usize;
         if root == k {
-            let e = &mut scratch.extent[k];
+            let e = &mut extent[k];
             let diagonal = (((e.x1 - e.x0) as f32).powi(2) + ((e.y1 - e.y0) as f32).powi(2)).sqrt();
             let small = (e.area as usize) < min_area || e.area as f32 <= max_mean_width * diagonal;
             // A component touches the frame where its bounding box does.
             let touches_frame = e.x0 == 0 || e.x1 == w || e.y0 == 0 || e.y1 == h;
             e.flip = small && !touches_frame;
         }
-        if scratch.extent[root].flip {
-            let r = scratch.runs[k];
+        if extent[root].flip {
             set_span(img.row_mut(r.y), r.x0, r.x1, !value);
         }
     }
