@@ -354,15 +354,22 @@ impl GraphDetector {
         }
         // Faint dark walls (foils on a light table, whose Otsu split of the ridge response
         // lies far below that of drawn or thick walls) get the top edges of their bands too.
-        self.faint = !bright && ridge::otsu_nonzero(&self.response) < FAINT_WALLS;
+        let dark_otsu = (!bright).then(|| ridge::otsu_nonzero(&self.response));
+        self.faint = dark_otsu.is_some_and(|otsu| otsu < FAINT_WALLS);
         if self.faint {
             ridge::add_outward_step(&self.smoothed, w, h, d, point, &mut self.response);
         }
         // The floor keeps pure sensor noise (no honeycomb at all) from passing as walls.
         let noise = ridge::noise_sigma(&self.smoothed, w, h);
         let floor = p.min_contrast.max(p.noise_factor * noise).min(255.0) as u8;
-        level::raise_weak_regions(&mut self.response, w, h, floor, &mut self.level_scratch);
-        let otsu = ridge::otsu_nonzero(&self.response) as f64;
+        let raised =
+            level::raise_weak_regions(&mut self.response, w, h, floor, &mut self.level_scratch);
+        // The response changed neither by the outward step nor by the raise: its split is
+        // the one already measured.
+        let otsu = match dark_otsu {
+            Some(otsu) if !self.faint && !raised => otsu,
+            _ => ridge::otsu_nonzero(&self.response),
+        } as f64;
         let level = ((otsu * p.threshold_scale).min(255.0) as u8).max(floor);
         ridge::threshold_bits(&self.response, w, h, level, &mut self.binary);
         thin::clear_frame(&mut self.binary);

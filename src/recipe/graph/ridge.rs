@@ -579,10 +579,18 @@ pub fn noise_sigma(src: &[u8], width: usize, height: usize) -> f64 {
     // Two histograms, for even and odd pixels, so that equal differences in a row do not
     // serialise on one counter.
     let mut parts = [[0u32; 256]; 2];
+    // The differences of 64 pairs at a time first, a loop that vectorises.
+    let mut diffs = [0u8; 64];
     for y in (0..height).step_by(4) {
         let row = &src[y * width..(y + 1) * width];
-        for (k, pair) in row.windows(2).enumerate() {
-            parts[k & 1][pair[0].abs_diff(pair[1]) as usize] += 1;
+        let (left, right) = (&row[..width.saturating_sub(1)], &row[1.min(width)..]);
+        for (l, r) in left.chunks(64).zip(right.chunks(64)) {
+            for ((d, &a), &b) in diffs.iter_mut().zip(l).zip(r) {
+                *d = a.abs_diff(b);
+            }
+            for (k, &d) in diffs[..l.len()].iter().enumerate() {
+                parts[k & 1][d as usize] += 1;
+            }
         }
     }
     let mut hist = [0u64; 256];
