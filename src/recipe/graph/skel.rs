@@ -282,8 +282,13 @@ impl Topology {
         let stride = skel.words_per_row() * 64;
         self.width = stride;
         for marks in [&mut self.labelled, &mut self.visited] {
-            marks.clear();
-            marks.resize(skel.words().len(), 0);
+            if marks.capacity() < skel.words().len() {
+                // Zeroed by the allocator: fresh pages cost no pass.
+                *marks = vec![0; skel.words().len()];
+            } else {
+                marks.clear();
+                marks.resize(skel.words().len(), 0);
+            }
         }
         let offs = neighbour_offsets(stride);
         let words = skel.words();

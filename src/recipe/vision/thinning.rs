@@ -16,9 +16,9 @@ pub struct Thinning {
     above: Vec<u64>,
     current: Vec<u64>,
     below: Vec<u64>,
-    /// Per row, bit `min(i, 63)` marks that word `i` lost a pixel in the last pass, the pass
-    /// before, and the current pass: a pixel's fate can only change when its neighbourhood
-    /// changed since the last pass of the same subiteration.
+    /// Per row, nonzero where the row lost a pixel in the last pass, the pass before, and the
+    /// current pass: a pixel's fate can only change when its neighbourhood changed since the
+    /// last pass of the same subiteration.
     changed_last: Vec<u64>,
     changed_before: Vec<u64>,
     changed_now: Vec<u64>,
@@ -106,26 +106,36 @@ fn guo_hall_pass(img: &mut BitImage, subiteration: u32, s: &mut Thinning) -> boo
     let words = img.words_mut();
     let recent = |r: usize| s.changed_last[r] | s.changed_before[r];
     let mut any = false;
+    // Set once a row is skipped: the copy of the row above is then not that row, which,
+    // skipped, is still its original in the image.
+    let mut above_stale = false;
     for y in 0..h {
         let near = (y.saturating_sub(1)..(y + 2).min(h)).fold(0, |m, r| m | recent(r));
+        if near == 0 {
+            above_stale = true;
+            continue;
+        }
+        if above_stale {
+            s.above[1..=wpr].copy_from_slice(&words[(y - 1) * wpr..y * wpr]);
+            above_stale = false;
+        }
         s.current[1..=wpr].copy_from_slice(&words[y * wpr..(y + 1) * wpr]);
-        if near != 0 {
-            if y + 1 < h {
-                s.below[1..=wpr].copy_from_slice(&words[(y + 1) * wpr..(y + 2) * wpr]);
-            } else {
-                s.below.fill(0);
-            }
-            row_deletions(subiteration, &s.above, &s.current, &s.below, &mut s.deleted);
-            let row = &mut words[y * wpr..(y + 1) * wpr];
-            let mut row_changes = 0u64;
-            for (i, (word, &deleted)) in row.iter_mut().zip(&s.deleted).enumerate() {
-                *word &= !deleted;
-                row_changes |= u64::from(deleted != 0) << i.min(63);
-            }
-            if row_changes != 0 {
-                s.changed_now[y] = row_changes;
-                any = true;
-            }
+        if y + 1 < h {
+            s.below[1..=wpr].copy_from_slice(&words[(y + 1) * wpr..(y + 2) * wpr]);
+        } else {
+            s.below.fill(0);
+        }
+        row_deletions(subiteration, &s.above, &s.current, &s.below, &mut s.deleted);
+        let row = &mut words[y * wpr..(y + 1) * wpr];
+        // Only whether a row changed is read later, so its mark is any deleted bit.
+        let mut row_changes = 0u64;
+        for (word, &deleted) in row.iter_mut().zip(&s.deleted) {
+            *word &= !deleted;
+            row_changes |= deleted;
+        }
+        if row_changes != 0 {
+            s.changed_now[y] = row_changes;
+            any = true;
         }
         // The original of this row is the row above of the next one.
         std::mem::swap(&mut s.above, &mut s.current);
