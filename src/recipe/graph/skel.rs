@@ -165,9 +165,10 @@ fn is_set(words: &[u64], p: usize) -> bool {
 
 /// The 8-neighbour pattern of pixel `p` as a byte, bit i = neighbour i of
 /// [`neighbour_offsets`]. Away from word edges the three bits of each row come with one shift.
-#[inline]
+#[inline(always)]
 fn pattern(words: &[u64], offs: &[isize; 8], p: usize) -> u8 {
-    let wpr = (offs[4] / 64) as usize;
+    // The stride is positive: an unsigned division is a shift.
+    let wpr = offs[4] as usize / 64;
     let (wi, b) = (p / 64, p % 64);
     if (1..63).contains(&b) {
         let triple = |w: u64| ((w >> (b - 1)) & 7) as usize;
