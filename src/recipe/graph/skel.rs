@@ -1184,9 +1184,9 @@ mod tests {
 
     #[test]
     fn trace_ordered_patterns_list_the_set_neighbours_in_trace_order() {
-        for around in 0..256usize {
+        for (around, &ordered) in TRACE_ORDERED.iter().enumerate() {
             let mut listed = Vec::new();
-            let mut bits = TRACE_ORDERED[around];
+            let mut bits = ordered;
             while bits != 0 {
                 listed.push(TRACE_ORDER[bits.trailing_zeros() as usize]);
                 bits &= bits - 1;
