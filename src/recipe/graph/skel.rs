@@ -183,21 +183,21 @@ fn pattern(words: &[u64], offs: &[isize; 8], p: usize) -> u8 {
 }
 
 /// [`pattern`] of a 3×3 block given as bits (west, centre, east) of the row above (bits 0–2),
-/// the pixel's row (3–5) and the row below (6–8).
-static PATTERN: [u8; 512] = pattern_table();
+/// the pixel's row (3–5) and the row below (6–8); the sources are the block bits of the
+/// neighbours N, NE, E, SE, S, SW, W, NW.
+static PATTERN: [u8; 512] = gather_bits([1, 2, 5, 8, 7, 6, 3, 0]);
 
-const fn pattern_table() -> [u8; 512] {
-    // Block bit of each neighbour N, NE, E, SE, S, SW, W, NW.
-    const BLOCK_BIT: [usize; 8] = [1, 2, 5, 8, 7, 6, 3, 0];
-    let mut table = [0u8; 512];
-    let mut rows = 0;
-    while rows < 512 {
+/// For each index below `N`, its bits `sources[0..8]` gathered into bits 0–7.
+const fn gather_bits<const N: usize>(sources: [usize; 8]) -> [u8; N] {
+    let mut table = [0u8; N];
+    let mut index = 0;
+    while index < N {
         let mut k = 0;
         while k < 8 {
-            table[rows] |= (((rows >> BLOCK_BIT[k]) & 1) as u8) << k;
+            table[index] |= (((index >> sources[k]) & 1) as u8) << k;
             k += 1;
         }
-        rows += 1;
+        index += 1;
     }
     table
 }
@@ -207,21 +207,7 @@ const fn pattern_table() -> [u8; 512] {
 const TRACE_ORDER: [usize; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
 
 /// A [`pattern`] with its bits reordered: bit j is neighbour `TRACE_ORDER[j]`.
-static TRACE_ORDERED: [u8; 256] = trace_ordered_table();
-
-const fn trace_ordered_table() -> [u8; 256] {
-    let mut table = [0u8; 256];
-    let mut around = 0;
-    while around < 256 {
-        let mut j = 0;
-        while j < 8 {
-            table[around] |= (((around >> TRACE_ORDER[j]) & 1) as u8) << j;
-            j += 1;
-        }
-        around += 1;
-    }
-    table
-}
+static TRACE_ORDERED: [u8; 256] = gather_bits(TRACE_ORDER);
 
 /// Of the pixels in `word` (word `i` of a packed row between the rows `above` and `below`),
 /// those with exactly two 8-neighbours: the inside of a chain, which the junction search skips.
