@@ -293,14 +293,7 @@ pub fn fit_walls(
         // +1 when the wall's shadow lies along the normal, -1 against it, 0 when the wall
         // casts none across itself (or the frame shows no shadows).
         let shadow_side = match p.shadow {
-            Some([sx, sy]) if bright => {
-                let cos = -uy * sx + ux * sy;
-                if cos.abs() >= super::ridge::SHADOW_STEP_COS {
-                    cos.signum()
-                } else {
-                    0.0
-                }
-            }
+            Some(shadow) if bright => super::ridge::shadow_side([-uy, ux], shadow),
             _ => 0.0,
         };
         let ta = (a.x - cx) * ux + (a.y - cy) * uy;

@@ -6,17 +6,7 @@
 //! the faint bottom-edge lattice of a tall block are not brighter than *both* sides.
 
 use crate::recipe::vision::binary::BitImage;
-
-/// Makes `buf` `len` long for a caller that writes every element: a buffer that must grow
-/// is allocated anew, zeroed by the allocator (fresh pages cost no pass), and a reused one is
-/// not cleared first.
-fn resize_for_overwrite(buf: &mut Vec<u8>, len: usize) {
-    if buf.capacity() < len {
-        *buf = vec![0; len];
-    } else {
-        buf.resize(len, 0);
-    }
-}
+use crate::recipe::vision::resize_for_overwrite;
 
 /// Smooths `src` into `out` with a separable [1 2 1]/4 kernel (edges replicated), so the ridge
 /// test and the polarity vote are not driven by single noisy pixels or JPEG blocks. `tmp`
@@ -366,6 +356,26 @@ pub fn shadow_direction(src: &[u8], width: usize, height: usize) -> Option<[f32;
 /// the four and its two neighbours; the one across the shadows sees no step).
 pub const SHADOW_STEP_COS: f32 = 0.38;
 
+/// Which way the walls' shadows (falling along the unit vector `shadow`) lie along the unit
+/// vector `direction`: 1.0 with it, -1.0 against it, 0.0 when it runs across them (its
+/// cosine with them under [`SHADOW_STEP_COS`]). The shadow step is sought, and a wall fitted
+/// on its shadow's shoulder, only along directions that see the fall.
+///
+/// ```
+/// use honeycombd::recipe::graph::ridge::shadow_side;
+/// assert_eq!(shadow_side([1.0, 0.0], [0.8, 0.6]), 1.0);
+/// assert_eq!(shadow_side([0.0, -1.0], [0.8, 0.6]), -1.0);
+/// assert_eq!(shadow_side([0.6, -0.8], [0.8, 0.6]), 0.0);
+/// ```
+pub fn shadow_side(direction: [f32; 2], shadow: [f32; 2]) -> f32 {
+    let cos = direction[0] * shadow[0] + direction[1] * shadow[1];
+    if cos.abs() >= SHADOW_STEP_COS {
+        cos.signum()
+    } else {
+        0.0
+    }
+}
+
 /// Adds the shadow step to the bright ridge response `out` (the larger of the two is kept):
 /// for each pixel, the largest over the directions `u` near `shadow` (the unit direction in
 /// which the walls' shadows fall, see [`shadow_direction`]) of
@@ -408,11 +418,10 @@ pub fn add_shadow_steps(
         (1, 1, diagonal),
         (1, -1, diagonal),
     ] {
-        let cos = (dx as f32 * shadow[0] + dy as f32 * shadow[1]) * norm;
-        if cos.abs() < SHADOW_STEP_COS {
+        let sign = shadow_side([dx as f32 * norm, dy as f32 * norm], shadow) as isize;
+        if sign == 0 {
             continue;
         }
-        let sign = if cos > 0.0 { 1 } else { -1 };
         let step = sign * (dy * width as isize + dx);
         let (near, far) = (2 * step, d as isize * step);
         let len = width - 2 * d;

@@ -4,6 +4,7 @@
 //! corners so that every piece is one straight wall.
 
 use crate::recipe::vision::binary::{east, west, BitImage, BitIter};
+use crate::recipe::vision::resize_zeroed;
 
 const NONE: u32 = u32::MAX;
 
@@ -269,13 +270,7 @@ impl Topology {
         let stride = skel.words_per_row() * 64;
         self.width = stride;
         for marks in [&mut self.labelled, &mut self.visited] {
-            if marks.capacity() < skel.words().len() {
-                // Zeroed by the allocator: fresh pages cost no pass.
-                *marks = vec![0; skel.words().len()];
-            } else {
-                marks.clear();
-                marks.resize(skel.words().len(), 0);
-            }
+            resize_zeroed(marks, skel.words().len());
         }
         let offs = neighbour_offsets(stride);
         let words = skel.words();

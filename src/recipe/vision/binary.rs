@@ -44,14 +44,7 @@ impl BitImage {
         self.width = width;
         self.height = height;
         self.words_per_row = (width as usize).div_ceil(64);
-        let len = self.words_per_row * height as usize;
-        if self.words.capacity() < len {
-            // Zeroed by the allocator: fresh pages cost no pass.
-            self.words = vec![0; len];
-        } else {
-            self.words.clear();
-            self.words.resize(len, 0);
-        }
+        super::resize_zeroed(&mut self.words, self.words_per_row * height as usize);
     }
 
     /// Makes `self` the same size as `other` (all background) unless it already is.
