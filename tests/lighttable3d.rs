@@ -42,9 +42,11 @@ fn light_table_frames_are_found_above_their_floors() {
     // band pull: 3d_table F1 0.997, R 0.983, RMS 0.443, radial -0.049; 3d_deep F1 0.995,
     // R 0.993, RMS 0.342, radial +0.132 (with one half width for every wall: RMS 0.761 and
     // 0.526, radial -0.617 and -0.326; the floors were RMS 0.9 and 0.65, radial 0.7 and 0.4).
+    // With faint walls judged by their top-edge line (`fit::placement_residual`): 3d_table
+    // R 0.986, RMS 0.433, radial -0.050; 3d_deep unchanged.
     let floors = [
-        ("3d_table", 11, 0.99, 0.975, 0.55, 0.15),
-        ("3d_deep", 11, 0.99, 0.985, 0.45, 0.25),
+        ("3d_table", 11, 0.99, 0.98, 0.47, 0.1),
+        ("3d_deep", 11, 0.99, 0.985, 0.38, 0.16),
     ];
     for (preset, seed, f1, edge_r, rms, radial) in floors {
         let m = detect_3d(preset, seed);
@@ -80,11 +82,11 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
         println!("{:?}: {m:?}", params.vanishing_point);
         m
     };
-    // Estimated from the frame's bands (measured: F1 0.980, RMS 0.398 px).
+    // Estimated from the frame's bands (measured: F1 0.985, RMS 0.400 px).
     let m = score(&GraphParams::default());
-    assert!(m.node_f1.unwrap() >= 0.93, "estimated: F1 {:?}", m.node_f1);
+    assert!(m.node_f1.unwrap() >= 0.97, "estimated: F1 {:?}", m.node_f1);
     assert!(
-        m.node_rms_px.unwrap() <= 0.5,
+        m.node_rms_px.unwrap() <= 0.45,
         "estimated: RMS {:?}",
         m.node_rms_px
     );
@@ -105,6 +107,21 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
         "calibrated: radial {:?}",
         m.node_radial_px
     );
+}
+
+#[test]
+fn a_deep_block_at_full_size_keeps_the_walls_beside_wide_bands() {
+    // 3d_deep seed 12 at 1280x960: bands of inner face up to a cell wide in the corners,
+    // whose mottled ridge scatters 1 px and more about walls whose top edges are straight.
+    // Judged by the ridge's scatter (main before): node F1 0.950, edge R 0.611, RMS 1.565
+    // px; by the top edge's, as they are placed (measured): F1 0.964, R 0.700, RMS 1.281 px.
+    let (gray, truth) = render("3d_deep", 12, None).unwrap();
+    let det = GraphDetector::new(&GraphParams::default()).detect(&gray, &mut Trace::default());
+    let m = eval::score(&det, &truth).metrics();
+    println!("3d_deep 12 (1280x960): {m:?}");
+    assert!(m.node_f1.unwrap() >= 0.96, "node F1 {:?}", m.node_f1);
+    assert!(m.edge_recall.unwrap() >= 0.69, "edge R {:?}", m.edge_recall);
+    assert!(m.node_rms_px.unwrap() <= 1.35, "RMS {:?}", m.node_rms_px);
 }
 
 /// The map leaves out frames below this confidence (`[map] min_confidence`'s default).

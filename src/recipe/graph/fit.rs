@@ -32,6 +32,9 @@ pub struct WallLine {
     /// measured on dark walls only (the ones that function places), none or zero on bright
     /// walls.
     pub edge_line: Option<[f32; 4]>,
+    /// RMS distance of the runs' outer edges from [`WallLine::edge_line`], pixels (weighted
+    /// like [`WallLine::residual`]); infinite without an edge line.
+    pub edge_residual: f32,
     /// Mean distance of the runs' outer edges outside the darkest point next to them (the
     /// foil): the blurred foil's half width, which no band beside it changes.
     pub edge_depth: f32,
@@ -402,6 +405,7 @@ pub fn fit_walls(
             mid_offset: 0.0,
             edge_offset: 0.0,
             edge_line: None,
+            edge_residual: f32::INFINITY,
             edge_depth: 0.0,
             band_ratio: 0.0,
             shadow_step: false,
@@ -449,6 +453,7 @@ pub fn fit_walls(
                         0.0
                     },
                     edge_line: None,
+                    edge_residual: f32::INFINITY,
                     edge_depth: if depths > 0 {
                         depth_sum / depths as f32
                     } else {
@@ -465,6 +470,13 @@ pub fn fit_walls(
                     if let Some((x, y, dx, dy)) = fit_line(edge_points) {
                         let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
                         result.edge_line = Some([x, y, flip * dx, flip * dy]);
+                        let (mut r2, mut sw) = (0f32, 0f32);
+                        for q in edge_points.iter() {
+                            let d = (q[0] - x) * -dy + (q[1] - y) * dx;
+                            r2 += q[2] * d * d;
+                            sw += q[2];
+                        }
+                        result.edge_residual = (r2 / sw.max(1e-6)).sqrt();
                     }
                 }
             }
@@ -821,6 +833,40 @@ pub fn peak_inside(profile: &[f32], edge: f32, outward_up: bool) -> Option<f32> 
     Some(k as f32 + (0.5 * (a - c) / curvature).clamp(-0.5, 0.5))
 }
 
+/// Light-table walls whose line passes within this share of the half diagonal (`reach`) of
+/// the bands' vanishing point have no band to speak of: [`place_on_top_edges`] leaves them
+/// on their ridge line.
+pub const CENTRAL_SHARE: f32 = 0.06;
+
+/// How far the points that will place a faint dark wall scatter from their line (RMS, px):
+/// its top edge's points ([`WallLine::edge_residual`]) where [`place_on_top_edges`] puts it
+/// on its top edge (outside the central walls, with an edge line), else its ridge points.
+///
+/// Beside a top edge lies the band of inner face, mottled and widening along the wall, and
+/// the ridge's centroid follows the band as much as the foil: on `3d_table` seed 14 (dev)
+/// 558 of 6 092 walls scattered more than 1 px from their ridge line, 50 from their
+/// top-edge line, and most of the 558 were truth walls whose nodes then lost them. A wall is
+/// to be judged by the line it is placed on.
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::{placement_residual, WallLine};
+/// let wall = |cx: f32| WallLine {
+///     cx, cy: 0.0, ux: 0.0, uy: 1.0, residual: 1.4, edge_residual: 0.3,
+///     edge_line: Some([cx, 0.0, 0.0, 1.0]), ..WallLine::default()
+/// };
+/// // 200 px from the point, of a half diagonal of 800: placed on its top edge.
+/// assert_eq!(placement_residual(&wall(200.0), [0.0, 0.0], 800.0), 0.3);
+/// // 20 px from it: a central wall, left on its ridge.
+/// assert_eq!(placement_residual(&wall(20.0), [0.0, 0.0], 800.0), 1.4);
+/// ```
+pub fn placement_residual(line: &WallLine, centre: [f32; 2], reach: f32) -> f32 {
+    if line.edge_line.is_some() && line.offset_from(centre).abs() >= CENTRAL_SHARE * reach {
+        line.edge_residual
+    } else {
+        line.residual
+    }
+}
+
 /// Puts each accepted dark wall (`keep`) on its top edge, from the outer edges of its runs;
 /// returns the blurred foil's half width that the frame's central walls show (0 when there
 /// are too few of them, and nothing moves).
@@ -846,9 +892,6 @@ pub fn place_on_top_edges(
     centre: [f32; 2],
     reach: f32,
 ) -> f32 {
-    /// Walls whose line passes within this share of the half diagonal of the centre have no
-    /// band to speak of.
-    const CENTRAL: f32 = 0.06;
     /// Offsets are counted in steps of 1/16 px up to 16 px, so the median needs no buffer.
     const STEPS: usize = 256;
     /// Walls that rise more than this many grey levels above their surroundings (median)
@@ -865,7 +908,7 @@ pub fn place_on_top_edges(
     const BAND_PULL: f32 = 1.5;
     /// The most a band moves an edge in, px: the truth shows 0.5 px on the darkest bands.
     const MAX_BAND_PULL: f32 = 0.6;
-    let central = CENTRAL * reach;
+    let central = CENTRAL_SHARE * reach;
     let mut contrasts = [0u32; STEPS];
     for (l, _) in lines.iter().zip(keep).filter(|(_, k)| **k) {
         contrasts[(l.contrast as usize).min(STEPS - 1)] += 1;

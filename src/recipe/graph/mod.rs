@@ -452,12 +452,19 @@ impl GraphDetector {
         );
         self.keep.clear();
         let max_residual = p.max_residual_px as f32;
-        self.keep.extend(
-            self.lines
-                .iter()
-                .zip(&self.topo.walls)
-                .map(|(l, w)| w.alive && l.support >= 0.5 && l.residual <= max_residual),
-        );
+        let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
+        let faint = self.faint;
+        // Faint foils on a light table are placed on their top edges, so their top edges'
+        // points must lie on a line, whatever the ridge beside them does.
+        self.keep
+            .extend(self.lines.iter().zip(&self.topo.walls).map(|(l, w)| {
+                let residual = if faint {
+                    fit::placement_residual(l, point, reach)
+                } else {
+                    l.residual
+                };
+                w.alive && l.support >= 0.5 && residual <= max_residual
+            }));
         trace.time("fit", started);
     }
 
