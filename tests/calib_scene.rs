@@ -558,9 +558,11 @@ fn synth_scene_calibrate_replay_link_controller_in_millimetres() {
 /// took the shadows for dark walls (main before: node F1 0.34, RMS 4.3 px); voting at the
 /// reach of a top edge finds the bright walls (F1 0.676, RMS 1.79 px); the walls that show
 /// only as the fall from the lit sheet into their shadow are found by that fall and placed on
-/// its bright shoulder (`ridge::add_shadow_steps`, `fit::shadow_shoulder`; measured: F1
-/// 0.925, RMS 0.635 px). Floors a little below the measured figures, still short of issue
-/// 15's targets (F1 0.995, RMS 0.3 px; docs/results.md).
+/// its bright shoulder (`ridge::add_shadow_steps`, `fit::shadow_shoulder`: F1 0.925, RMS
+/// 0.635 px), with a profile every pixel up to a pixel from the end nodes
+/// (`fit::SHADOW_TRIM_PX`; measured: F1 0.925, RMS 0.523 px). Floors a little below the
+/// measured figures, still short of issue 15's targets (F1 0.995, RMS 0.3 px;
+/// docs/results.md).
 #[test]
 fn a_face_sheet_lit_from_above_has_bright_walls() {
     let scene = Scene::draw(6, [640, 480]).unwrap();
@@ -573,7 +575,7 @@ fn a_face_sheet_lit_from_above_has_bright_walls() {
     let m = eval::score(&det, &truth).metrics();
     println!("scene 6 block, 640x480: {m:?}");
     assert!(m.node_f1.unwrap() >= 0.9, "{m:?}");
-    assert!(m.node_rms_px.unwrap() <= 0.75, "{m:?}");
+    assert!(m.node_rms_px.unwrap() <= 0.56, "{m:?}");
 }
 
 /// `benches/calib_table.sh`: CALIB_SEEDS (e.g. "1 2 3 4 5") at CALIB_SIZE (default

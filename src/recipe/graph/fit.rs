@@ -229,6 +229,22 @@ const PROFILE_STRIDE: f32 = 2.0;
 /// large cells get a longer stride).
 const MAX_PROFILES: usize = 16;
 
+/// How far from its end nodes a shadow wall's profiles start, pixels ([`shadow_shoulder`]).
+/// The ridge trim (a wall thickness and a pixel) keeps a ridge's profiles off the runs of
+/// the walls that meet it; the shoulder is one-sided (the fall into this wall's shadow, the
+/// other walls' falls left out as outliers, see [`SHADOW_OUTLIER_PX`]), so the profiles
+/// reach to within the blur of the node, where the line's direction is decided: on the 18 px
+/// walls of calibration scene 4 the thickness trim (5.2 px) left 4 profiles over the middle
+/// 7.6 px, and one stray shoulder turned a line by tens of degrees. Frame 0 node RMS of
+/// scenes 4 / 6 (`honeycombd eval`, true camera), trim 5.2 px: 0.892 / 0.833 px; 3 px:
+/// 0.586 / 0.789; 1 px: 0.513 / 0.765; 0: 0.510 / 0.787.
+const SHADOW_TRIM_PX: f32 = 1.0;
+
+/// Least distance between a shadow wall's profiles, pixels: each shoulder is a second
+/// difference, noisier than a ridge's centroid, so every pixel gets one (with
+/// [`SHADOW_TRIM_PX`], scenes 4 / 6 node RMS 0.513 / 0.765 px at 2 px, 0.486 / 0.727 at 1).
+const SHADOW_PROFILE_STRIDE: f32 = 1.0;
+
 /// Shoulder points farther than this from the first line through them are left out of the
 /// wall's line, pixels: near a junction a profile across the wall also crosses the fall of
 /// the wall that meets it there, which may be the steeper.
@@ -302,7 +318,12 @@ pub fn fit_walls(
         let ta = (a.x - cx) * ux + (a.y - cy) * uy;
         let tb = (b.x - cx) * ux + (b.y - cy) * uy;
         let (t0, t1) = (ta.min(tb), ta.max(tb));
-        let (mut s0, mut s1) = (t0 + p.trim, t1 - p.trim);
+        let (trim, min_stride) = if shadow_side != 0.0 {
+            (SHADOW_TRIM_PX, SHADOW_PROFILE_STRIDE)
+        } else {
+            (p.trim, PROFILE_STRIDE)
+        };
+        let (mut s0, mut s1) = (t0 + trim, t1 - trim);
         if s1 - s0 < 2.0 {
             // Short wall: sample its middle half.
             let mid = 0.5 * (t0 + t1);
@@ -324,7 +345,7 @@ pub fn fit_walls(
         let (mut depth_sum, mut depths) = (0f32, 0u32);
         let mut ratio_sum = 0f32;
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
-        let stride = PROFILE_STRIDE.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
+        let stride = min_stride.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
         let count = (((s1 - s0) / stride).floor() as usize + 1).max(2);
         let stride = if count > 2 { stride } else { s1 - s0 };
         let first = 0.5 * (s0 + s1) - 0.5 * (count - 1) as f32 * stride;
