@@ -42,10 +42,11 @@ fn light_table_frames_are_found_above_their_floors() {
     // band pull: 3d_table F1 0.997, R 0.983, RMS 0.443, radial -0.049; 3d_deep F1 0.995,
     // R 0.993, RMS 0.342, radial +0.132 (with one half width for every wall: RMS 0.761 and
     // 0.526, radial -0.617 and -0.326; the floors were RMS 0.9 and 0.65, radial 0.7 and 0.4).
-    // With faint walls judged by their top-edge line (`fit::placement_residual`): 3d_table
-    // R 0.986, RMS 0.433, radial -0.050; 3d_deep unchanged.
+    // With faint walls judged by their top-edge line (`fit::placement_residual`) and top
+    // edges from steps without a ridge (`fit::step_edge`): 3d_table F1 0.997, R 0.995, RMS
+    // 0.430, radial -0.044; 3d_deep F1 0.995, R 0.993, RMS 0.339, radial +0.133.
     let floors = [
-        ("3d_table", 11, 0.99, 0.98, 0.47, 0.1),
+        ("3d_table", 11, 0.99, 0.99, 0.47, 0.08),
         ("3d_deep", 11, 0.99, 0.985, 0.38, 0.16),
     ];
     for (preset, seed, f1, edge_r, rms, radial) in floors {
@@ -112,16 +113,17 @@ fn a_tilted_light_table_frame_is_found_with_and_without_its_calibration() {
 #[test]
 fn a_deep_block_at_full_size_keeps_the_walls_beside_wide_bands() {
     // 3d_deep seed 12 at 1280x960: bands of inner face up to a cell wide in the corners,
-    // whose mottled ridge scatters 1 px and more about walls whose top edges are straight.
-    // Judged by the ridge's scatter (main before): node F1 0.950, edge R 0.611, RMS 1.565
-    // px; by the top edge's, as they are placed (measured): F1 0.964, R 0.700, RMS 1.281 px.
+    // whose mottled ridge scatters 1 px and more about walls whose top edges are straight,
+    // and profiles that show the band's step but no ridge. Main before: node F1 0.950, edge
+    // R 0.611, RMS 1.565 px; judged by the top edge's scatter: 0.964, 0.700, 1.281; with the
+    // steps' top edges too (measured): F1 0.966, R 0.880, RMS 0.976 px.
     let (gray, truth) = render("3d_deep", 12, None).unwrap();
     let det = GraphDetector::new(&GraphParams::default()).detect(&gray, &mut Trace::default());
     let m = eval::score(&det, &truth).metrics();
     println!("3d_deep 12 (1280x960): {m:?}");
     assert!(m.node_f1.unwrap() >= 0.96, "node F1 {:?}", m.node_f1);
-    assert!(m.edge_recall.unwrap() >= 0.69, "edge R {:?}", m.edge_recall);
-    assert!(m.node_rms_px.unwrap() <= 1.35, "RMS {:?}", m.node_rms_px);
+    assert!(m.edge_recall.unwrap() >= 0.86, "edge R {:?}", m.edge_recall);
+    assert!(m.node_rms_px.unwrap() <= 1.05, "RMS {:?}", m.node_rms_px);
 }
 
 /// The map leaves out frames below this confidence (`[map] min_confidence`'s default).

@@ -79,6 +79,10 @@ pub struct FitParams {
     /// The unit direction in which the walls' shadows fall on a lit face sheet, when the
     /// frame shows them ([`super::ridge::shadow_direction`]).
     pub shadow: Option<[f32; 2]>,
+    /// The walls are faint dark foils on a light table: a profile that shows only the step
+    /// from the band to the panel, without a ridge, still gives the top edge
+    /// ([`step_edge`]).
+    pub faint: bool,
 }
 
 /// Reusable buffers of [`fit_walls`].
@@ -343,6 +347,7 @@ pub fn fit_walls(
         let (mut contrast_sum, mut width_sum, mut mid_sum) = (0f32, 0f32, 0f32);
         let (mut edge_sum, mut edges, mut sampled) = (0f32, 0u32, 0usize);
         let (mut depth_sum, mut depths) = (0f32, 0u32);
+        let mut steps = 0usize;
         let mut ratio_sum = 0f32;
         // Profiles centred on the sampled span, at least two and at most `MAX_PROFILES`.
         let stride = min_stride.max((s1 - s0) / (MAX_PROFILES - 1) as f32);
@@ -412,6 +417,16 @@ pub fn fit_walls(
                         }
                     }
                 }
+            } else if p.faint {
+                // The skeleton, at the profile's middle sample, lies on the dark run inside
+                // the top edge.
+                let middle = half_steps - k0;
+                if let Some((e, height)) = step_edge(profile, middle, outward > 0.0, p.min_contrast)
+                {
+                    let off = e + k0 as f32 - reach;
+                    edge_points.push([px + off * nx, py + off * ny, height]);
+                    steps += 1;
+                }
             }
         }
         let mut result = WallLine {
@@ -465,7 +480,7 @@ pub fn fit_walls(
                     residual: (r2 / sw.max(1e-6)).sqrt(),
                     // Profiles past the frame border are no evidence against the wall: a
                     // wall that leaves the image keeps the support of the part inside.
-                    support: scratch.len() as f32 / sampled.max(1) as f32,
+                    support: (scratch.len() + steps) as f32 / sampled.max(1) as f32,
                     width: width_sum / scratch.len() as f32,
                     mid_offset: mid_sum / scratch.len() as f32,
                     edge_offset: if edges > 0 {
@@ -768,6 +783,72 @@ pub fn outer_edge(profile: &[f32], run: &Ridge, outward_up: bool) -> Option<f32>
     }
     let e = k as f32 + (q(k) - half) / (q(k) - q(k + 1)).max(1e-6);
     Some(if outward_up { e } else { (n - 1) as f32 - e })
+}
+
+/// Where a profile across a faint wall (dark high, as the fit inverts it) steps down going
+/// outward from sample `middle` (`outward_up`: outward is toward higher indices), in
+/// samples from its start, with the step's height: the halfway crossing, after the steepest
+/// fall over two samples outward of `middle`, between the highest sample from `middle` to
+/// that fall and the lowest after it. `None` when the step is lower than `min_contrast` or
+/// `middle` lies below its half (outside the dark run).
+///
+/// On a light table a wide blur merges the foil into the step from the band of inner face
+/// to the panel seen past the top edge, so the profile shows no ridge that falls on both
+/// sides; the step is still the top edge, at the place a ridge's outer edge
+/// ([`outer_edge`]) would give. The skeleton (the profile's middle) lies on the dark run
+/// inside the top edge, so the step is sought outward of it: a steeper fall on the other
+/// side is a neighbouring wall's or a band's inner outline (on the 640×480 `3d_deep` seed 11
+/// frame a search over the whole profile raised node RMS 0.342 → 0.442 px).
+///
+/// ```
+/// use honeycombd::recipe::graph::fit::step_edge;
+/// // The band (70) falls to the panel (10) between samples 3 and 5.
+/// let p = [70.0, 70.0, 70.0, 70.0, 40.0, 10.0, 10.0];
+/// assert_eq!(step_edge(&p, 2, true, 12.0), Some((4.0, 60.0)));
+/// // Outward the other way there is no fall; nor from a middle on the panel.
+/// assert_eq!(step_edge(&p, 2, false, 12.0), None);
+/// assert_eq!(step_edge(&p, 5, true, 12.0), None);
+/// ```
+pub fn step_edge(
+    profile: &[f32],
+    middle: usize,
+    outward_up: bool,
+    min_contrast: f32,
+) -> Option<(f32, f32)> {
+    let n = profile.len();
+    if n < 3 || middle >= n {
+        return None;
+    }
+    let at = |k: usize| if outward_up { k } else { n - 1 - k };
+    let q = |k: usize| profile[at(k)];
+    let c = if outward_up { middle } else { n - 1 - middle };
+    if c + 2 >= n {
+        return None;
+    }
+    let mut steepest = c;
+    for k in c..n - 2 {
+        if q(k) - q(k + 2) > q(steepest) - q(steepest + 2) {
+            steepest = k;
+        }
+    }
+    let high = (c..=steepest).map(q).fold(f32::MIN, f32::max);
+    let low = (steepest + 1..n).map(q).fold(f32::INFINITY, f32::min);
+    if high - low < min_contrast {
+        return None;
+    }
+    let half = 0.5 * (high + low);
+    if q(c) < half {
+        return None;
+    }
+    let mut k = steepest.max(c);
+    while k + 1 < n - 1 && q(k + 1) > half {
+        k += 1;
+    }
+    if q(k) < half {
+        return None;
+    }
+    let e = k as f32 + (q(k) - half) / (q(k) - q(k + 1)).max(1e-6);
+    Some((if outward_up { e } else { (n - 1) as f32 - e }, high - low))
 }
 
 /// The level of `profile` 3 samples inside `foil` (linear interpolation), over the level at

@@ -440,6 +440,7 @@ impl GraphDetector {
             // it scales with the walls.
             max_seam: ((0.8 * thickness) as usize).max(2),
             shadow: self.shadow,
+            faint: self.faint,
         };
         fit::fit_walls(
             gray,
