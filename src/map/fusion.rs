@@ -168,6 +168,19 @@ impl Track {
         let best = (0..3).max_by_key(|&i| (self.degrees[i], i)).unwrap_or(1);
         best as u8 + 2
     }
+
+    /// The degree to publish for a node whose last version had `published`: the commonest
+    /// one once it has been observed `margin` times more often than `published`, so a node
+    /// at the border seen about as often with either degree does not flip with every frame.
+    pub fn degree_beyond(&self, published: u8, margin: u32) -> u8 {
+        let count = |degree: u8| self.degrees[(degree.clamp(2, 4) - 2) as usize];
+        let best = self.degree();
+        if count(best) >= count(published) + margin {
+            best
+        } else {
+            published
+        }
+    }
 }
 
 /// One wall of the map, between two tracks; it gets its ids once both ends have theirs.

@@ -4,8 +4,9 @@
 //! [`MapUpdate`]), which the serial link delivers and the operator's view draws.
 //!
 //! A new version is published only when the map changed in a way the controller must know:
-//! a node or wall added or removed, or a node moved farther from where the last version put
-//! it than its fused position's noise explains. While a node's ring of observations fills,
+//! a node or wall added or removed, a node's degree changed (most frames now see another
+//! number of walls there; once settled, clearly more of them), or a node moved farther from
+//! where the last version put it than its fused position's noise explains. While a node's ring of observations fills,
 //! each view makes its position better and the published node follows it to within
 //! `move_tolerance_mm` (0.005 mm, half the wire's unit). Once the ring is full, the last-N mean
 //! only wanders by its standard error: a move goes out only beyond `move_standard_errors` of
@@ -80,7 +81,8 @@ pub struct MapDelta {
     pub map_id: u32,
     pub from_version: u32,
     pub added_nodes: Vec<MapNode>,
-    /// Nodes whose published position changed by more than the tolerance (new position).
+    /// Nodes whose published position changed by more than the tolerance, or whose degree
+    /// changed (the new position and degree).
     pub moved_nodes: Vec<MapNode>,
     pub removed_nodes: Vec<u32>,
     pub added_walls: Vec<MapWall>,
@@ -370,6 +372,18 @@ impl BlockMap {
             match snapshot.nodes.binary_search_by_key(&id, |n| n.id) {
                 Ok(i) => {
                     let old = &mut snapshot.nodes[i];
+                    // Like its position, a settled node's degree goes out only when the
+                    // views clearly say so: border nodes seen about as often with either
+                    // degree would flip with every frame of a still block.
+                    let margin = if track.settled {
+                        self.config.confirm_frames
+                    } else {
+                        0
+                    };
+                    let node = MapNode {
+                        degree: track.degree_beyond(old.degree, margin),
+                        ..node
+                    };
                     (old.seen, old.age_frames) = (node.seen, node.age_frames);
                     let moved = (x_mm - old.x_mm).hypot(y_mm - old.y_mm);
                     // In mm, so a new block height moves the nodes too; the noise is in
@@ -380,7 +394,10 @@ impl BlockMap {
                         (nx - x_mm).hypot(ny - y_mm)
                     };
                     let settled = track.settled && track.standard_error_px.is_finite();
-                    if moved > floor && !(settled && moved <= explained()) {
+                    // The degree tells the controller whether a node is a junction it may
+                    // cut near, so a node whose degree changed goes out however still it is.
+                    let regraded = node.degree != old.degree;
+                    if regraded || (moved > floor && !(settled && moved <= explained())) {
                         *old = node;
                         delta.moved_nodes.push(node);
                     }
@@ -636,6 +653,78 @@ mod tests {
             let before = start.nodes.iter().find(|m| m.id == n.id).unwrap();
             assert!((n.x_px - before.x_px).hypot(n.y_px - before.y_px) < 0.3);
         }
+    }
+
+    #[test]
+    fn a_wall_found_late_makes_its_nodes_junctions_at_the_controller() {
+        let config = MapConfig {
+            min_confidence: 0.0,
+            ..MapConfig::default()
+        };
+        let mapping = SharedMapping::new(Mapping::new(&CalibrationConfig::default()).unwrap());
+        let mut map = BlockMap::new(&config, mapping);
+        // Nodes that never move, so only their degree can change. The first frames miss the
+        // wall between the junctions at (180, 150) and (210, 150): both have two walls there.
+        let ends = [[180.0, 150.0], [210.0, 150.0]];
+        let at = |d: &Detection, p: [f64; 2]| {
+            d.nodes
+                .iter()
+                .position(|n| (n.x - p[0]).hypot(n.y - p[1]) < 0.5)
+                .unwrap()
+        };
+        let without_the_wall = |i| {
+            let mut d = lattice(i, 0.0, [0.0, 0.0], None, &[], &[]);
+            let (a, b) = (at(&d, ends[0]), at(&d, ends[1]));
+            let (ida, idb) = (d.nodes[a].id, d.nodes[b].id);
+            d.edges
+                .retain(|e| (e.a.min(e.b), e.a.max(e.b)) != (ida.min(idb), ida.max(idb)));
+            d.nodes[a].degree -= 1;
+            d.nodes[b].degree -= 1;
+            d
+        };
+        let degrees = |map: &BlockMap| {
+            ends.map(|p| {
+                let s = map.snapshot();
+                s.nodes
+                    .iter()
+                    .find(|n| (n.x_px - p[0]).hypot(n.y_px - p[1]) < 0.5)
+                    .unwrap()
+                    .degree
+            })
+        };
+        for i in 0..4 {
+            map.observe(&without_the_wall(i));
+        }
+        assert_eq!(degrees(&map), [2, 2]);
+        let full = lattice(0, 0.0, [0.0, 0.0], None, &[], &[]);
+        assert_eq!(full.nodes[at(&full, ends[0])].degree, 3);
+        let mut regraded = 0;
+        for i in 4..12 {
+            let seen = map.observe(&lattice(i, 0.0, [0.0, 0.0], None, &[], &[]));
+            regraded += seen.update.and_then(|u| u.delta).map_or(0, |d| {
+                d.moved_nodes.iter().filter(|n| n.degree == 3).count()
+            });
+        }
+        // Once most frames have seen the wall, both nodes go out again as junctions.
+        assert_eq!(degrees(&map), [3, 3]);
+        assert_eq!(regraded, 2);
+
+        // A wall seen in every other frame from the start: the commonest degree flips with
+        // every frame; once the nodes have settled, their degree no longer goes out.
+        let mut map = BlockMap::new(&config, map.mapping.clone());
+        let mut versions_late = 0;
+        for i in 0..80 {
+            let d = if i % 2 == 0 {
+                without_the_wall(i)
+            } else {
+                lattice(i, 0.0, [0.0, 0.0], None, &[], &[])
+            };
+            let published = map.observe(&d).update.is_some();
+            if i >= 40 && published {
+                versions_late += 1;
+            }
+        }
+        assert_eq!(versions_late, 0);
     }
 
     #[test]
