@@ -163,6 +163,11 @@ impl Track {
         self.standard_error_px = fused.standard_error_px;
     }
 
+    /// Where a degree is counted in `degrees`.
+    fn degree_class(degree: u8) -> usize {
+        (degree.clamp(2, 4) - 2) as usize
+    }
+
     /// The degree observed most often.
     pub fn degree(&self) -> u8 {
         let best = (0..3).max_by_key(|&i| (self.degrees[i], i)).unwrap_or(1);
@@ -173,7 +178,7 @@ impl Track {
     /// one once it has been observed `margin` times more often than `published`, so a node
     /// at the border seen about as often with either degree does not flip with every frame.
     pub fn degree_beyond(&self, published: u8, margin: u32) -> u8 {
-        let count = |degree: u8| self.degrees[(degree.clamp(2, 4) - 2) as usize];
+        let count = |degree: u8| self.degrees[Track::degree_class(degree)];
         let best = self.degree();
         if count(best) >= count(published) + margin {
             best
@@ -394,7 +399,7 @@ impl Fusion {
             };
             track.seen += 1;
             track.last_frame = now;
-            track.degrees[(frame.degree[i].clamp(2, 4) - 2) as usize] += 1;
+            track.degrees[Track::degree_class(frame.degree[i])] += 1;
             track.fuse_views(&mut self.robust);
         }
         self.follow_nudge(now);

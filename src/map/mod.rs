@@ -6,8 +6,9 @@
 //! A new version is published only when the map changed in a way the controller must know:
 //! a node or wall added or removed, a node's degree changed (most frames now see another
 //! number of walls there; once settled, clearly more of them), or a node moved farther from
-//! where the last version put it than its fused position's noise explains. While a node's ring of observations fills,
-//! each view makes its position better and the published node follows it to within
+//! where the last version put it than its fused position's noise explains. While a node's
+//! ring of observations fills, each view makes its position better and the published node
+//! follows it to within
 //! `move_tolerance_mm` (0.005 mm, half the wire's unit). Once the ring is full, the last-N mean
 //! only wanders by its standard error: a move goes out only beyond `move_standard_errors` of
 //! them (and the tolerance), so a block lying still goes quiet once the fusion settles. A

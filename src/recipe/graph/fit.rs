@@ -121,6 +121,18 @@ fn fit_line(points: &[[f32; 3]]) -> Option<(f32, f32, f32, f32)> {
     Some((mx as f32, my as f32, angle.cos() as f32, angle.sin() as f32))
 }
 
+/// Weighted RMS distance of `points` ([x, y, weight]) from the line through (x, y) along the
+/// unit vector (dx, dy).
+fn rms_distance(points: &[[f32; 3]], (x, y, dx, dy): (f32, f32, f32, f32)) -> f32 {
+    let (mut r2, mut sw) = (0f32, 0f32);
+    for q in points {
+        let d = (q[0] - x) * -dy + (q[1] - y) * dx;
+        r2 += q[2] * d * d;
+        sw += q[2];
+    }
+    (r2 / sw.max(1e-6)).sqrt()
+}
+
 /// Grey values along a straight run of `out.len()` points from (x, y) in steps of
 /// (dx, dy), bilinear in 8-bit fixed point (1/256 pixel, so the run's end drifts by at most
 /// `out.len() / 512` pixels). Returns false, leaving `out` unspecified, when a point would
@@ -460,24 +472,17 @@ pub fn fit_walls(
             }
         }
         if scratch.len() >= 2 {
-            if let Some((x, y, dx, dy)) = fit_line(scratch) {
+            if let Some(line @ (x, y, dx, dy)) = fit_line(scratch) {
                 // Keep the direction of travel from a to b.
                 let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
                 let (ux, uy) = (flip * dx, flip * dy);
-                let (nx, ny) = (-uy, ux);
-                let (mut r2, mut sw) = (0f32, 0f32);
-                for q in scratch.iter() {
-                    let d = (q[0] - x) * nx + (q[1] - y) * ny;
-                    r2 += q[2] * d * d;
-                    sw += q[2];
-                }
                 result = WallLine {
                     cx: x,
                     cy: y,
                     ux,
                     uy,
                     contrast: contrast_sum / scratch.len() as f32,
-                    residual: (r2 / sw.max(1e-6)).sqrt(),
+                    residual: rms_distance(scratch, line),
                     // Profiles past the frame border are no evidence against the wall: a
                     // wall that leaves the image keeps the support of the part inside.
                     support: (scratch.len() + steps) as f32 / sampled.max(1) as f32,
@@ -503,16 +508,10 @@ pub fn fit_walls(
                     shadow_step: shadow_side != 0.0,
                 };
                 if edge_points.len() >= 3 {
-                    if let Some((x, y, dx, dy)) = fit_line(edge_points) {
+                    if let Some(line @ (x, y, dx, dy)) = fit_line(edge_points) {
                         let flip = if dx * ux + dy * uy < 0.0 { -1.0 } else { 1.0 };
                         result.edge_line = Some([x, y, flip * dx, flip * dy]);
-                        let (mut r2, mut sw) = (0f32, 0f32);
-                        for q in edge_points.iter() {
-                            let d = (q[0] - x) * -dy + (q[1] - y) * dx;
-                            r2 += q[2] * d * d;
-                            sw += q[2];
-                        }
-                        result.edge_residual = (r2 / sw.max(1e-6)).sqrt();
+                        result.edge_residual = rms_distance(edge_points, line);
                     }
                 }
             }
@@ -840,7 +839,7 @@ pub fn step_edge(
     if q(c) < half {
         return None;
     }
-    let mut k = steepest.max(c);
+    let mut k = steepest;
     while k + 1 < n - 1 && q(k + 1) > half {
         k += 1;
     }

@@ -222,6 +222,12 @@ fn radius_for_cells(det: &Detection, configured: u32, lengths: &mut Vec<f64>) ->
 
 /// Forgets the stage images and times of a pass whose result is thrown away, and books its
 /// whole time (from `started`) as `first_pass`.
+/// Half the diagonal of an image, pixels: how far the bands of inner face reach, which the
+/// light-table and band corrections measure distances from their vanishing point against.
+fn half_diagonal(width: u32, height: u32) -> f32 {
+    0.5 * (width as f32).hypot(height as f32)
+}
+
 fn discard_pass(trace: &mut Trace, started: Instant) {
     trace.images.clear();
     trace.timings_ms.clear();
@@ -292,10 +298,9 @@ impl GraphDetector {
             let estimate = self.estimate_vanishing_point(gray, point);
             trace.time("vanishing_point", started);
             if let Some(v) = estimate {
-                let half_diagonal = 0.5 * (w as f32).hypot(h as f32);
                 let moved = (v[0] - point[0]).hypot(v[1] - point[1]);
                 point = v;
-                if moved > REESTIMATE_SHARE * half_diagonal {
+                if moved > REESTIMATE_SHARE * half_diagonal(gray.width(), gray.height()) {
                     bright = self.walls_toward(gray, d, point, trace);
                 }
             }
@@ -453,7 +458,7 @@ impl GraphDetector {
         );
         self.keep.clear();
         let max_residual = p.max_residual_px as f32;
-        let reach = 0.5 * (gray.width() as f32).hypot(gray.height() as f32);
+        let reach = half_diagonal(gray.width(), gray.height());
         let faint = self.faint;
         // Faint foils on a light table are placed on their top edges, so their top edges'
         // points must lie on a line, whatever the ridge beside them does.
@@ -516,8 +521,7 @@ impl GraphDetector {
     /// their walls.
     fn place(&mut self, bright: bool, point: [f32; 2], trace: &mut Trace) {
         let started = Instant::now();
-        let (w, h) = (self.binary.width() as f32, self.binary.height() as f32);
-        let reach = 0.5 * w.hypot(h);
+        let reach = half_diagonal(self.binary.width(), self.binary.height());
         // Faint dark foils on a light table are placed by their outer edges; any other walls
         // by the band that their widths show, if any.
         let mut moved = fit::correct_band_pull(&mut self.lines, &self.keep, point, reach) != 0.0;
